@@ -1,0 +1,35 @@
+"""Re-record ``recorded_episodes.json`` (deliberately, in the commit that changes behaviour).
+
+    PYTHONPATH=. python tests/regression/record.py
+
+Runs ``episodes.run`` for every name in ``agents.base.POLICIES`` and writes the values with
+the commit they were recorded at.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from episodes import SCENARIO, SEED, STEPS, run  # noqa: E402
+
+
+def main() -> int:
+    from agents.base import POLICIES
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True).stdout
+    data = {"commit": commit.strip(), "scenario": SCENARIO, "seed": SEED, "steps": STEPS,
+            "policies": {name: run(name) for name in sorted(POLICIES)}}
+    path = HERE / "recorded_episodes.json"
+    path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {path} ({len(data['policies'])} policies, commit {data['commit']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
