@@ -1,1 +1,13 @@
-"""Controllers and tools for quad-formation."""
+"""Controllers for quad-formation: what acts (``agents``), what we do with them (``agents.lab``), the console
+script (``agents.cli``).
+
+``make_policy(name, public_config, **kwargs)`` builds any registered controller
+(``POLICIES``: ``pid``, ``pid_translational``, ``mpc``, ``rnn_mpc``, ``ppo``); importing
+``agents`` imports no controller module, torch or stable-baselines3.
+"""
+
+from .base import POLICIES, Policy, PolicyBase, make_policy, policy_class
+
+__version__ = "0.1.0"
+
+__all__ = ["POLICIES", "Policy", "PolicyBase", "__version__", "make_policy", "policy_class"]

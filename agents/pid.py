@@ -36,7 +36,7 @@ frequency 4 rad/s (re-deriving deadbeat gains there would saturate the torques).
   ``ki = (0.2, 0.2, 0.4)`` [1/s^3], integral bound (2, 2, 3) m/s^2, tilt cap 0.8 rad.
 - ``"tuned_translational"`` (``TranslationalPID`` default). Position: ``kp = 0.7``,
   ``kd = 3.0``, ``ki = (0.1, 0.1, 0.2)``, tilt cap 0.6 rad (the built-in loop's cap).
-- ``"datagen"`` (``agents.datagen``): gentle and rate-limited, to keep the training data inside
+- ``"datagen"`` (``agents.lab.datagen``): gentle and rate-limited, to keep the training data inside
   Table 2: position ``kp = 0.6, kd = 1.6, ki = (0.1, 0.1, 0.2)``, tilt cap 0.4 rad; attitude
   poles at 0.3 with the rate setpoint clamped to 0.7 rad/s.
 

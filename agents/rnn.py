@@ -47,7 +47,7 @@ u_seq (B, H, 3)) -> (B, H, 6)``), ``RNNWeights`` (plain numpy bundle) and
 ``rnn_rollout_np`` (numba kernel, vectorized over rollouts, for the MPC),
 ``FNNPredictor`` (the Fig. 9 feed-forward baseline with the same interface),
 ``OnlineAdapter``. Training, evaluation and weights I/O live in
-``agents.rnn_training`` (re-exported here lazily).
+``agents.lab.rnn_training``; the weights files are ``agents.weights_io``.
 
 Shapes: states ``(..., 6)`` in physical units [m, m/s] or [rad, rad/s]; inputs
 ``(..., 3)``: ``[U1 N, u_x, u_y]`` or ``[U2, U3, U4]`` N m.
@@ -57,7 +57,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import torch
@@ -330,7 +329,7 @@ class _SequenceModel(nn.Module):
     """Shared frame, scaling and rollout loop of the subsystem predictors (physical units outside).
 
     ``x_scale (6,)``, ``v_scale (3,)``, ``v_mean (3,)``: normalization stats (module
-    docstring; ``agents.rnn_training.compute_scaling``), kept as buffers; ``dt_s``
+    docstring; ``agents.lab.rnn_training.compute_scaling``), kept as buffers; ``dt_s``
     the control period [s], ``n_substeps`` integrator steps per period.
     """
 
@@ -406,7 +405,7 @@ class DynamicalRNN(_SequenceModel):
     paper's matrices are the properties ``a``, ``b``, ``w1``, ``w2``. Initialization
     (``generator`` for the random part): ``a ~ -0.02``, ``b = 1``, ``W1`` small random,
     ``w2_raw = 1`` on the velocity neurons (0 on the others, which get no input);
-    ``agents.rnn_training`` then fits a least-squares start.
+    ``agents.lab.rnn_training`` then fits a least-squares start.
     """
 
     output_offset = OUTPUT_OFFSET
@@ -606,16 +605,3 @@ class OnlineAdapter:
         w2 = self.base.w2 + np.clip(w2 - self.base.w2, -lim2, lim2)
         self.weights = w.with_w(w1, w2, trusted=True)
         return err
-
-
-_TRAINING_NAMES = ("RNNTrainConfig", "TrainReport", "train_rnn", "train_fnn", "load_sequences", "save_weights",
-                   "load_weights", "prediction_rmse", "nominal_predictor")
-
-
-def __getattr__(name: str) -> Any:
-    """Lazy re-export of the training / I/O API of ``agents.rnn_training`` (avoids a circular import)."""
-    if name in _TRAINING_NAMES:
-        from agents import rnn_training
-
-        return getattr(rnn_training, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -35,6 +35,7 @@ from quad_formation_env.config import PublicConfig
 from .mpc import ConventionalMPC, MPCConfig
 from .predictors import Predictor, check_batch, check_subsystem
 from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
+from .weights_io import load_weights
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """Where the shipped RNN weights live (``rnn_<subsystem>.safetensors`` + ``.json``)."""
@@ -44,10 +45,8 @@ def load_rnn_weights(weights_dir: str | Path | None = None) -> tuple[dict[str, R
     """``({subsystem: RNNWeights}, {subsystem: json metadata})`` from ``weights_dir`` (default: shipped).
 
     Raises ``FileNotFoundError`` (with the command that makes the files) or the
-    ``ValueError`` of ``agents.rnn_training.load_weights`` (corrupt / mismatched file).
+    ``ValueError`` of ``agents.weights_io.load_weights`` (corrupt / mismatched file).
     """
-    from .rnn_training import load_weights
-
     folder = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
     weights, metas = {}, {}
     for sub in SUBSYSTEMS:

@@ -7,7 +7,7 @@ seeds gives each swarm its own); ``seed=None`` keeps the swarm's generator (or
 draws a fresh random one the first time). The core consumes each generator in the
 same order as the single env, and its physics loops quad by quad, so swarm m of a
 batch is bit for bit the single env seeded with ``s + m``. Both the Gymnasium
-vector env below and the stable-baselines3 adapter (``agents.sb3_adapter``) drive it.
+vector env below and the stable-baselines3 adapter (``agents.lab.sb3_adapter``) drive it.
 
 ``QuadFormationVectorEnv`` is the vector version of the Gymnasium ids
 ``QuadFormation-v0`` and ``QuadTracking-v0`` (their ``vector_entry_point``): M copies

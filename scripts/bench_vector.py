@@ -12,7 +12,7 @@ Figures (medians of ``--repeats`` timed runs after a warm-up; paper preset, 5 qu
   zero-order hold, 25 substeps, noise increments given) on the same ``(M N, 12)`` batch,
   timed interleaved with the env in the same repeats; ``vec_M{M}_kernel_share`` = env rate /
   kernel rate (1 = no overhead beyond the physics).
-- ``adapter_M{M}_agent_steps_per_cpu_s`` (M = 16, 256): ``agents.sb3_adapter.SwarmVecEnv``
+- ``adapter_M{M}_agent_steps_per_cpu_s`` (M = 16, 256): ``agents.lab.sb3_adapter.SwarmVecEnv``
   (translational mode, features, same-step reset) with pre-drawn actions.
 - ``ppo_train_agent_steps_per_s``: SB3 PPO ``learn`` through the adapter (M = 16, 80 slots,
   n_steps 64, 5 epochs, [64, 64] MLP, torch 1 thread), wall and CPU.
@@ -99,7 +99,7 @@ def _vector(m: int, repeats: int, min_s: float) -> dict[str, float]:
 
 
 def _adapter(m: int, repeats: int, min_s: float) -> dict[str, float]:
-    from agents.sb3_adapter import SwarmVecEnv
+    from agents.lab.sb3_adapter import SwarmVecEnv
 
     env = SwarmVecEnv(m, action_mode="translational")
     env.seed(0)
@@ -122,7 +122,7 @@ def _ppo(steps: int) -> dict[str, float]:
     import torch
     from stable_baselines3 import PPO
 
-    from agents.sb3_adapter import SwarmVecEnv
+    from agents.lab.sb3_adapter import SwarmVecEnv
 
     torch.set_num_threads(1)
     env = SwarmVecEnv(16, action_mode="translational", reward_transform="bounded")

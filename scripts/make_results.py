@@ -12,7 +12,7 @@ with their defaults, through ``agents.cli.main``):
     quad-formation sweep        -> results/sweep/sweep.json        (+ sweep_iae.png)
     quad-formation generalize   -> results/generalize/generalize.json (+ generalize_iae.png)
 
-and writes ``docs/results.md``: the tables (``agents.compare.metrics_table`` /
+and writes ``docs/results.md``: the tables (``agents.lab.tables.metrics_table`` /
 ``iae_table``), the paper's Table 4 next to ours, the embedded figures (copied to
 ``docs/figures/``, re-encoded as 256-colour PNGs when larger than 200 KB), the exact
 commands, seeds, package versions and machine that each run recorded. Every number on
@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.compare import LABELS, PAPER_TABLE4, fmt, iae_table, label, mean_std, metrics_table, seed_text
+from agents.lab.formatting import fmt, seed_text
+from agents.lab.tables import LABELS, PAPER_TABLE4, iae_table, label, mean_std, metrics_table
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = {

@@ -1,7 +1,7 @@
-"""The ``compare``, ``sweep`` and ``generalize`` subcommands of ``quad-formation`` (``agents.compare``).
+"""The ``compare``, ``sweep`` and ``generalize`` subcommands of ``quad-formation`` (``agents.lab.compare``).
 
-``subcommands()`` returns their ``agents.cli.Subcommand`` rows; ``agents.cli`` appends them
-to ``SUBCOMMANDS``. Each command prints a markdown table, writes ``<kind>.json`` (read by
+``COMMANDS`` holds their ``Subcommand`` rows (listed in ``agents.cli.COMMANDS``). Each
+command prints a markdown table, writes ``<kind>.json`` (read by
 ``scripts/make_results.py``), ``<kind>_table.md`` and figures into ``--out``:
 
 - ``quad-formation compare`` (default: PID, MPC, RNN-DE-MPC, PPO on the paper scenario,
@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .compare import (
+from agents.lab.compare import (
     COMPARE_SEEDS,
     DEFAULT_POLICIES,
     DEFAULT_SCALES,
@@ -38,18 +38,25 @@ from .compare import (
     compare_figures,
     effects_overrides,
     generalize,
-    iae_table,
-    metrics_table,
     mismatch_sweep,
-    plot_bars,
-    plot_sweep,
     prediction_figure,
-    seed_text,
+)
+from agents.lab.formatting import seed_text
+from agents.lab.plots import plot_bars, plot_sweep
+from agents.lab.tables import iae_table, metrics_table
+
+from .options import (
+    Subcommand,
+    UsageError,
+    add_progress_option,
+    add_scenario_options,
+    parse_seeds,
+    scenario_overrides,
 )
 
 
 def _policy_list(text: str) -> list[str]:
-    from .base import POLICIES
+    from agents.base import POLICIES
 
     names = [t.strip() for t in text.split(",") if t.strip()]
     bad = [n for n in names if n not in POLICIES]
@@ -70,8 +77,6 @@ def _scale_list(text: str) -> list[float]:
 
 def _add_common(p: argparse.ArgumentParser, policies: Sequence[str], out: str, scenario: bool = True,
                 seeds: Sequence[int] = DEFAULT_SEEDS) -> None:
-    from .cli import add_progress_option, add_scenario_options, parse_seeds
-
     p.add_argument("--policies", type=_policy_list, default=list(policies), metavar="A,B,...",
                    help=f"comma-separated registry names (default: {','.join(policies)}); a policy that cannot "
                         "be loaded (missing module or weights) or cannot fly a condition is skipped with a warning")
@@ -110,8 +115,6 @@ def _add_generalize(p: argparse.ArgumentParser) -> None:
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     """Scenario overrides from the options, checked by building the config (``UsageError`` if bad)."""
     from quad_formation_env.config import make_config
-
-    from .cli import UsageError, scenario_overrides
 
     if hasattr(args, "scenario"):
         out = scenario_overrides(args)
@@ -196,15 +199,11 @@ def _run_generalize(args: argparse.Namespace) -> int:
                    lambda d: [plot_bars(d, args.out / "generalize_iae.png")], t0)
 
 
-def subcommands() -> list:
-    """The ``compare``, ``sweep`` and ``generalize`` rows of ``agents.cli.SUBCOMMANDS``."""
-    from .cli import Subcommand
-
-    return [
-        Subcommand("compare", "fly several controllers on one scenario with the same seeds: table, Figs. 11-14, "
-                   "overlay, Fig. 9", _add_compare, _run_compare),
-        Subcommand("sweep", "IAE of the controllers as the plant effects scale from 0 to 2 (model mismatch)",
-                   _add_sweep, _run_sweep),
-        Subcommand("generalize", "IAE of the controllers on formations, team sizes and trajectories they were "
-                   "not trained for", _add_generalize, _run_generalize),
-    ]
+COMMANDS = (
+    Subcommand("compare", "fly several controllers on one scenario with the same seeds: table, Figs. 11-14, "
+               "overlay, Fig. 9", _add_compare, _run_compare),
+    Subcommand("sweep", "IAE of the controllers as the plant effects scale from 0 to 2 (model mismatch)",
+               _add_sweep, _run_sweep),
+    Subcommand("generalize", "IAE of the controllers on formations, team sizes and trajectories they were "
+               "not trained for", _add_generalize, _run_generalize),
+)

@@ -1,6 +1,6 @@
 """``quad-formation train-rnn`` and ``quad-formation predict-report`` (issue #5).
 
-``train-rnn`` fits one ``DynamicalRNN`` per subsystem (``agents.rnn_training.train_rnn``)
+``train-rnn`` fits one ``DynamicalRNN`` per subsystem (``agents.lab.rnn_training.train_rnn``)
 on the PID data set and writes ``<out>/rnn_translational.{safetensors,json}`` and
 ``<out>/rnn_rotational.{safetensors,json}`` (safetensors + JSON metadata: architecture,
 shapes, training-data hash, package version, training report with val/test RMSE,
@@ -9,7 +9,7 @@ command line and wall time). The shipped weights in ``agents/weights`` come from
     quad-formation train-rnn --data data/pid_steps.npz --out agents/weights --seed 0
 
 (``scripts/train_rnn.py`` runs exactly that). ``predict-report`` writes the Fig. 9
-comparison (``agents.prediction_report.fig9_report``).
+comparison (``agents.lab.prediction_report.fig9_report``).
 """
 
 from __future__ import annotations
@@ -20,28 +20,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-DEFAULT_DATA = Path("data/pid_steps.npz")
+from agents.lab.datagen import DEFAULT_DATA, ensure_data
+
+from .options import Subcommand, positive_float
+
 DEFAULT_MAX_TIME_S = 240.0
 """Per-subsystem wall-clock budget of ``train-rnn`` [s]: both together stay under 10 minutes."""
-
-
-def ensure_data(path: Path, seed: int = 0, quiet: bool = False) -> Path:
-    """``path`` if it exists, else the default ``generate-data`` set (seed ``seed``) written there."""
-    path = Path(path).with_suffix(".npz")
-    if path.exists():
-        return path
-    from .datagen import DataConfig, generate, save
-
-    print(f"{path} not found: generating the default PID data set (seed {seed}) first", file=sys.stderr)
-    arrays, meta = generate(DataConfig(), seed=seed, progress=not quiet)
-    save(arrays, meta, path)
-    return path
 
 
 def train_subsystem(data: Path, subsystem: str, out_dir: Path, seed: int, max_time_s: float,
                     quiet: bool = False, command: str = "") -> dict[str, Any]:
     """Train and save one subsystem's RNN; returns its ``TrainReport`` dict (plus paths)."""
-    from .rnn_training import RNNTrainConfig, data_sha256, load_sequences, save_weights, train_rnn
+    from agents.lab.rnn_training import RNNTrainConfig, data_sha256, load_sequences, save_weights, train_rnn
 
     states, inputs, split = load_sequences(data, subsystem)
     cfg = RNNTrainConfig(subsystem=subsystem, max_time_s=max_time_s)
@@ -73,8 +63,6 @@ def train_subsystem(data: Path, subsystem: str, out_dir: Path, seed: int, max_ti
 
 
 def add_train_rnn(p: argparse.ArgumentParser) -> None:
-    from .cli import _positive_float
-
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, metavar="PATH",
                    help="PID data set (.npz from generate-data); if the file does not exist, the default data set "
                         f"(generate-data with --data-seed) is generated there first (default: {DEFAULT_DATA})")
@@ -82,7 +70,7 @@ def add_train_rnn(p: argparse.ArgumentParser) -> None:
                    help="folder for rnn_translational.* and rnn_rotational.* (default: agents/weights)")
     p.add_argument("--seed", type=int, default=0, help="training seed (init, shuffling; default: 0)")
     p.add_argument("--data-seed", type=int, default=0, help="seed of the generated data set if --data is missing")
-    p.add_argument("--max-time", type=_positive_float, default=DEFAULT_MAX_TIME_S, metavar="SECONDS",
+    p.add_argument("--max-time", type=positive_float, default=DEFAULT_MAX_TIME_S, metavar="SECONDS",
                    help=f"wall-clock budget per subsystem (default: {DEFAULT_MAX_TIME_S:g})")
     p.add_argument("--subsystem", choices=("both", "translational", "rotational"), default="both",
                    help="which subsystem(s) to train (default: both)")
@@ -116,7 +104,7 @@ def add_predict_report(p: argparse.ArgumentParser) -> None:
 
 
 def run_predict_report(args: argparse.Namespace) -> int:
-    from .prediction_report import fig9_report
+    from agents.lab.prediction_report import fig9_report
 
     data = ensure_data(args.data)
     rep = fig9_report(args.out, weights_dir=args.weights, data=data)
@@ -125,11 +113,9 @@ def run_predict_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def subcommands() -> list:
-    """The rows ``agents.cli`` appends to ``SUBCOMMANDS``."""
-    from .cli import Subcommand
-
-    return [Subcommand("train-rnn", "train the dynamical RNN predictors of both subsystems (RNN-DE-MPC)",
-                       add_train_rnn, run_train_rnn),
-            Subcommand("predict-report", "Fig. 9: RNN vs feed-forward net vs nominal model prediction RMSE",
-                       add_predict_report, run_predict_report)]
+COMMANDS = (
+    Subcommand("train-rnn", "train the dynamical RNN predictors of both subsystems (RNN-DE-MPC)",
+               add_train_rnn, run_train_rnn),
+    Subcommand("predict-report", "Fig. 9: RNN vs feed-forward net vs nominal model prediction RMSE",
+               add_predict_report, run_predict_report),
+)

@@ -1,6 +1,6 @@
 """Controller comparison, model-mismatch sweep and generalization runs (DESIGN section 8).
 
-Three experiments over ``agents.evaluation.evaluate`` (common random numbers: every
+Three experiments over ``agents.lab.evaluation.evaluate`` (common random numbers: every
 policy sees the same initial spread and disturbance realization for a given seed):
 
 - ``compare``: several policies on one scenario (default: the paper's, with PID,
@@ -28,7 +28,8 @@ seeds (``DEFAULT_SEEDS``; 10-20 minutes each) and are meant for ``nice`` backgro
 Fig. 9 (``prediction_figure``) trains a feed-forward baseline, 1-3 minutes here, so
 ``compare`` computes it only when asked (``--fig9``) and otherwise reuses a current one.
 
-CLI: ``quad-formation compare | sweep | generalize`` (``agents.compare_cli``).
+CLI: ``quad-formation compare | sweep | generalize`` (``agents.cli.compare``). Tables:
+``agents.lab.tables``; figures: ``agents.lab.plots``; provenance: ``agents.lab.provenance``.
 """
 
 from __future__ import annotations
@@ -37,18 +38,16 @@ import dataclasses
 import importlib
 import importlib.metadata
 import json
-import math
 import os
-import platform
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from . import plots
+from .provenance import environment_info
+from .tables import label
 
 DEFAULT_POLICIES = ("pid", "mpc", "rnn_mpc", "ppo")
 """Policies of ``compare`` and ``generalize`` by default (registry names, ``agents.base.POLICIES``)."""
@@ -60,21 +59,6 @@ COMPARE_SEEDS = (0, 1)
 """Seeds of ``compare`` by default: 2 keep it within 3 minutes here (module docstring)."""
 DEFAULT_SCALES = (0.0, 0.5, 1.0, 1.5, 2.0)
 """Plant-effects scale factors of the sweep (1 = the paper preset)."""
-LABELS = {"pid": "PID", "pid_translational": "PID (translational)", "mpc": "MPC (nominal model)",
-          "rnn_mpc": "RNN-DE-MPC", "ppo": "PPO"}
-"""Display names of the registry's policies."""
-PAPER_TABLE4 = {"rnn_mpc": 1.3983, "mpc": 2.3453}
-"""The paper's Table 4 (IAE of eq. 48, one run, no seeds stated)."""
-PACKAGES = ("numpy", "numba", "torch", "gymnasium", "pettingzoo", "stable-baselines3", "quad-formation")
-
-TABLE_METRICS = (
-    ("iae", "IAE (eq. 48)"), ("formation_rmse_m", "formation RMSE [m]"), ("path_rmse_m", "path RMSE [m]"),
-    ("min_pair_distance_m", "min. distance [m]"), ("collisions", "collisions"), ("comm_losses", "comm. losses"),
-    ("violations", "violations"), ("crashes", "crashes"), ("ms_per_step", "ms / step"),
-)
-"""(metric key of ``compute_metrics``, column header) of the comparison table."""
-
-
 @dataclass(frozen=True)
 class Case:
     """One condition of a study: a label, a scenario preset and ``make_config`` overrides."""
@@ -249,167 +233,10 @@ def generalize(policies: Sequence[str] = DEFAULT_POLICIES, cases: Sequence[Case]
                      settings={"overrides": extra})
 
 
-# ---------------------------------------------------------------- tables (from the JSON dict)
-
-
-def fmt(x: float) -> str:
-    """4 significant digits, scientific beyond 1e5; ``inf`` / ``nan`` as words."""
-    if x is None or (isinstance(x, str)):
-        return str(x)
-    if not math.isfinite(x):
-        return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    if x != 0 and (abs(x) >= 1e5 or abs(x) < 1e-3):
-        return f"{x:.3e}"
-    return f"{x:.4g}"
-
-
-def _num(v: Any) -> float:
-    return float(v) if not isinstance(v, str) else float(v.replace("Infinity", "inf"))
-
-
-def mean_std(result: dict[str, Any], metric: str) -> str:
-    """``mean ± std`` of a metric in a result's JSON summary (single seed: the value)."""
-    s = result["summary"].get(metric)
-    if s is None:
-        return "-"
-    mean, std = _num(s["mean"]), _num(s["std"])
-    if len(result["seeds"]) == 1 or not math.isfinite(mean):
-        return fmt(mean)
-    return f"{fmt(mean)} ± {fmt(float(f'{std:.2g}'))}"
-
-
-def _done(result: dict[str, Any]) -> str:
-    eps = result["episodes"]
-    return f"{sum(e['completed'] for e in eps)}/{len(eps)}"
-
-
-def _md(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
-
-
-def label(policy: str) -> str:
-    return LABELS.get(policy, policy)
-
-
-def metrics_table(data: dict[str, Any], case: str | None = None) -> str:
-    """Markdown: one row per policy of one condition (default the first), every ``TABLE_METRICS``
-    column as mean ± std over seeds, completed episodes; skipped policies listed below."""
-    case = case or data["cases"][0]["label"]
-    results = data["results"][case]
-    rows = [[label(p), *(mean_std(results[p], m) for m, _ in TABLE_METRICS), _done(results[p])]
-            for p in data["policies"] if p in results]
-    text = _md(["controller", *(h for _, h in TABLE_METRICS), "completed"], rows)
-    return text + _skip_notes(data, [case])
-
-
-def iae_table(data: dict[str, Any], head: str = "condition") -> str:
-    """Markdown: one row per condition, one IAE column (mean ± std) per policy; an episode that
-    did not fly to the end is marked ``(done/total)``; skipped cells read ``n/a``."""
-    pols = data["policies"]
-    rows = []
-    for c in data["cases"]:
-        res, cells = data["results"][c["label"]], [c["label"]]
-        for p in pols:
-            if p not in res:
-                cells.append("n/a")
-                continue
-            done = _done(res[p])
-            ok = done.split("/")[0] == done.split("/")[1]
-            cells.append(mean_std(res[p], "iae") + ("" if ok else f" ({done} done)"))
-        rows.append(cells)
-    return _md([head, *(label(p) for p in pols)], rows) + _skip_notes(data, [c["label"] for c in data["cases"]])
-
-
-def _skip_notes(data: dict[str, Any], cases: Sequence[str]) -> str:
-    notes = [f"- {label(p)} on {c}: skipped ({why})" for c in cases for p, why in data["skipped"].get(c, {}).items()]
-    return ("\n\n" + "\n".join(notes)) if notes else ""
-
-
 # ---------------------------------------------------------------- figures
 
 
-def _figure(w: float, h: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w, h), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _iae(data: dict[str, Any], case: str, policy: str) -> tuple[float, float]:
-    r = data["results"][case].get(policy)
-    if r is None:
-        return math.nan, math.nan
-    s = r["summary"]["iae"]
-    return _num(s["mean"]), _num(s["std"])
-
-
-def _log_scale(ax, values: Sequence[float]) -> None:
-    v = np.array([x for x in values if math.isfinite(x) and x > 0])
-    if len(v) and v.max() / v.min() > 30:
-        ax.set_yscale("log")
-
-
-def plot_sweep(data: dict[str, Any], path: str | Path, dpi: int = 100) -> Path:
-    """IAE (mean ± std over seeds) against the plant-effects scale, one line per policy."""
-    fig = _figure(6.4, 4.0)
-    ax = fig.add_subplot()
-    scales, labels, vals = data["settings"]["scales"], [c["label"] for c in data["cases"]], []
-    for p in data["policies"]:
-        m, s = np.array([_iae(data, lab, p) for lab in labels]).T
-        if np.all(np.isnan(m)):
-            continue
-        ax.errorbar(scales, m, yerr=s, marker="o", capsize=3, label=label(p))
-        vals.extend(m)
-    _log_scale(ax, vals)
-    ax.axvline(1.0, color="0.6", ls=":", lw=1)
-    ax.set_xlabel("plant effects scale k (PlantEffects.paper().scaled(k); 1 = paper preset)")
-    ax.set_ylabel("IAE (eq. 48)")
-    ax.set_title(f"model mismatch sweep, seeds {seed_text(data['seeds'])}")
-    ax.legend()
-    return _save(fig, path, dpi)
-
-
-def plot_bars(data: dict[str, Any], path: str | Path, dpi: int = 100) -> Path:
-    """Grouped bars: IAE (mean, std whiskers) per condition, one bar per policy; n/a where skipped."""
-    fig = _figure(8.0, 4.2)
-    ax = fig.add_subplot()
-    labels = [c["label"] for c in data["cases"]]
-    pols = data["policies"]
-    width = 0.8 / max(len(pols), 1)
-    x = np.arange(len(labels))
-    vals = []
-    for j, p in enumerate(pols):
-        m, s = np.array([_iae(data, lab, p) for lab in labels]).T
-        pos = x + (j - (len(pols) - 1) / 2) * width
-        ax.bar(pos, np.where(np.isfinite(m), m, np.nan), width, yerr=np.nan_to_num(s), capsize=2, label=label(p))
-        for xi, mi in zip(pos, m, strict=True):
-            if not math.isfinite(mi):
-                ax.text(xi, 0.02, "n/a", ha="center", va="bottom", fontsize=8, transform=ax.get_xaxis_transform())
-        vals.extend(m)
-    _log_scale(ax, vals)
-    ax.set_xticks(x, labels, rotation=15)
-    ax.set_ylabel("IAE (eq. 48)")
-    ax.set_title(f"{data['kind']}: IAE per condition, seeds {seed_text(data['seeds'])}")
-    ax.legend(fontsize="small")
-    return _save(fig, path, dpi)
-
-
-def _save(fig, path: str | Path, dpi: int) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    return path
-
-
-def seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    return f"{s[0]}-{s[-1]}" if len(s) > 2 and s == list(range(s[0], s[-1] + 1)) else ",".join(map(str, s))
-
-
-FIG9_HOOKS = (("agents.prediction_report", "prediction_comparison"),)
+FIG9_HOOKS = (("agents.lab.prediction_report", "prediction_comparison"),)
 """The RNN module's Fig. 9 function: ``fn(out_dir) -> list of written paths`` (or a Figure)."""
 FIG9_STAMP = "fig9_stamp.json"
 
@@ -419,7 +246,7 @@ def _fig9_key(module: Any) -> str:
     and the report's source (a change of any recomputes it)."""
     import hashlib
 
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parents[1]
     files = sorted((root / "weights").glob("rnn_*")) + [Path(module.__file__)]
     files += [p for p in (Path.cwd() / "data").glob("pid_steps.*")]
     h = hashlib.sha256()
@@ -457,7 +284,7 @@ def prediction_figure(out_dir: str | Path, dpi: int = 100, compute: bool = True)
         except Exception as e:  # noqa: BLE001 -- the figure is optional; report why it is missing
             return [], f"Fig. 9 skipped: {module_name}.{name} failed: {_reason(e)}"
         if hasattr(made, "savefig"):
-            made = _save(made, out / "fig9_prediction.png", dpi)
+            made = plots.save_figure(made, out / "fig9_prediction.png", dpi)
         paths = [Path(p) for p in (made if isinstance(made, (list, tuple)) else [made])]
         stamp.write_text(json.dumps({"key": key, "files": [p.name for p in paths]}))
         return paths, f"Fig. 9 from {module_name}.{name}"
@@ -468,8 +295,6 @@ def prediction_figure(out_dir: str | Path, dpi: int = 100, compute: bool = True)
 def compare_figures(study: Study, out_dir: str | Path, dpi: int = 100) -> list[Path]:
     """Figs. 11-14 per controller (``plots.save_figures``) and the overlay of all controllers
     (``plots.save_overlay``), for the first seed of the first condition."""
-    from . import plots
-
     out, case, seed = Path(out_dir), study.cases[0].label, study.seeds[0]
     paths, records = [], {}
     for pol, res in study.results[case].items():
@@ -483,41 +308,5 @@ def compare_figures(study: Study, out_dir: str | Path, dpi: int = 100) -> list[P
     return paths
 
 
-# ---------------------------------------------------------------- provenance
-
-
-def _git(*args: str) -> str:
-    try:
-        return subprocess.run(["git", *args], capture_output=True, text=True, timeout=10,
-                              cwd=Path(__file__).resolve().parent).stdout
-    except (OSError, subprocess.SubprocessError):
-        return ""
-
-
-def environment_info() -> dict[str, Any]:
-    """Package versions (``importlib.metadata``), Python, platform, CPU model, cores, load, git commit
-    and the tracked files modified since (a run on uncommitted code says so)."""
-    versions = {}
-    for pkg in PACKAGES:
-        try:
-            versions[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            versions[pkg] = "not installed"
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    commit = _git("rev-parse", "--short", "HEAD").strip() or "unknown"
-    dirty = [line[3:] for line in _git("status", "--porcelain", "--untracked-files=no").splitlines()]
-    return {"python": platform.python_version(), "platform": platform.platform(), "cpu_model": cpu,
-            "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
-            "packages": versions, "git_commit": commit, "git_modified": dirty,
-            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])}
-
-
-__all__ = ["Case", "Study", "compare", "mismatch_sweep", "generalize", "run_study", "metrics_table", "iae_table",
-           "plot_sweep", "plot_bars", "compare_figures", "prediction_figure", "environment_info"]
+__all__ = ["Case", "Study", "compare", "compare_figures", "generalize", "mismatch_sweep", "prediction_figure",
+           "run_study"]

@@ -58,6 +58,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.pid import CascadedPID
 from quad_formation_env import dynamics
 from quad_formation_env.config import make_config
 from quad_formation_env.formation import Formation
@@ -72,10 +74,11 @@ from quad_formation_env.parallel_env import QuadFormationParallelEnv
 from quad_formation_env.state import ATTITUDE, PHI, PSI, RATES, ROTATIONAL, THETA, TRANSLATIONAL, U1
 
 from .evaluation import jsonable, progress_bar, run_episode
-from .pid import CascadedPID
 
 Vec3 = tuple[float, float, float]
 SPLITS = ("train", "val", "test")
+DEFAULT_DATA = Path("data/pid_steps.npz")
+"""Where ``generate-data``, ``train-rnn`` and the Fig. 9 report look for the PID data set by default."""
 FORMAT_VERSION = 1
 
 
@@ -326,3 +329,14 @@ def load(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         raise ValueError(f"{path}: content hash does not match {path.with_suffix('.json').name}; "
                          "the file is corrupt or stale")
     return arrays, meta
+
+
+def ensure_data(path: str | Path, seed: int = 0, quiet: bool = False) -> Path:
+    """``path`` if it exists, else the default ``generate-data`` set (seed ``seed``) written there."""
+    path = Path(path).with_suffix(".npz")
+    if path.exists():
+        return path
+    print(f"{path} not found: generating the default PID data set (seed {seed}) first", file=sys.stderr)
+    arrays, meta = generate(DataConfig(), seed=seed, progress=not quiet)
+    save(arrays, meta, path)
+    return path

@@ -45,11 +45,12 @@ from typing import Any
 
 import numpy as np
 
+from agents.base import POLICIES, Policy, policy_class
 from quad_formation_env.config import SCENARIOS, PublicConfig, make_config
 from quad_formation_env.metrics import EpisodeRecord, EpisodeRecorder, compute_metrics
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
-from .base import POLICIES, Policy, policy_class
+from .formatting import fmt, seed_text
 
 PolicySpec = str | type | Callable[[PublicConfig], Policy]
 """A registry name (``agents.base.POLICIES``), a policy class, or a factory ``config -> Policy``
@@ -97,14 +98,14 @@ class EvaluationResult:
 
     def table(self, metrics: Sequence[str] = REPORT_METRICS) -> str:
         """A plain-text table: one row per metric, ``mean ± std [min, max]``."""
-        head = f"{self.policy} on {self.scenario!r}, seeds {_seed_text(self.seeds)}"
+        head = f"{self.policy} on {self.scenario!r}, seeds {seed_text(self.seeds)}"
         lines = [head, f"{'metric':<22}{'mean ± std':>26}{'min':>12}{'max':>12}"]
         for name in metrics:
             if name not in self.summary:
                 continue
             s = self.summary[name]
-            mean_std = f"{_fmt(s['mean'])} ± {_fmt(s['std'])}"
-            lines.append(f"{name:<22}{mean_std:>26}{_fmt(s['min']):>12}{_fmt(s['max']):>12}")
+            mean_std = f"{_cell(s['mean'])} ± {_cell(s['std'])}"
+            lines.append(f"{name:<22}{mean_std:>26}{_cell(s['min']):>12}{_cell(s['max']):>12}")
         done = sum(e.completed for e in self.episodes)
         lines.append(f"completed episodes: {done}/{len(self.episodes)}; wall time {self.wall_s:.1f} s")
         return "\n".join(lines)
@@ -257,19 +258,9 @@ def aggregate(metrics: Sequence[dict[str, float]]) -> dict[str, dict[str, float]
     return out
 
 
-def _fmt(x: float) -> str:
-    if not math.isfinite(x):
-        return str(x)
-    if x != 0 and (abs(x) >= 1e4 or abs(x) < 1e-3):
-        return f"{x:.3e}"
-    return f"{x:.4g}"
-
-
-def _seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    if len(s) > 2 and s == list(range(s[0], s[-1] + 1)):
-        return f"{s[0]}-{s[-1]}"
-    return ",".join(map(str, s))
+def _cell(x: float) -> str:
+    """A number of ``EvaluationResult.table`` (scientific from 1e4)."""
+    return fmt(x, sci_from=1e4)
 
 
 def _safe(name: str) -> str:

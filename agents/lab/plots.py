@@ -17,13 +17,19 @@ change, nothing imported before the first call. ``save_figures`` writes the stan
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from quad_formation_env.metrics import EpisodeRecord
 from quad_formation_env.state import ATTITUDE, POSITION
+
+from .formatting import seed_text
+from .tables import label as policy_label
+from .tables import number
 
 AXES = ("x", "y", "z")
 ANGLES = (r"\phi", r"\theta", r"\psi")
@@ -177,15 +183,17 @@ def save_figures(record: EpisodeRecord, out_dir: str | Path, prefix: str = "", f
     figures = {"formation_3d": formation_3d(record), "states": states_vs_reference(record), "inputs": inputs(record)}
     if record.n_quads > 1:
         figures["relative_errors"] = relative_errors(record)
-    return [_save(fig, out / f"{prefix}{name}.{fmt}", dpi) for name, fig in figures.items()]
+    return [save_figure(fig, out / f"{prefix}{name}.{fmt}", dpi) for name, fig in figures.items()]
 
 
 def save_overlay(records: Mapping[str, EpisodeRecord], path: str | Path, dpi: int = 120) -> Path:
     """Write ``overlay(records)`` to ``path``."""
-    return _save(overlay(records), Path(path), dpi)
+    return save_figure(overlay(records), Path(path), dpi)
 
 
-def _save(fig, path: Path, dpi: int) -> Path:
+def save_figure(fig, path: str | Path, dpi: int) -> Path:
+    """Write ``fig`` to ``path`` (folders created); returns the path."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     return path
@@ -237,3 +245,65 @@ def _has_module(name: str) -> bool:
     import importlib.util
 
     return importlib.util.find_spec(name) is not None
+
+
+# ---------------------------------------------------------------- study figures (from the JSON dict)
+
+
+def _iae(data: dict[str, Any], case: str, policy: str) -> tuple[float, float]:
+    r = data["results"][case].get(policy)
+    if r is None:
+        return math.nan, math.nan
+    s = r["summary"]["iae"]
+    return number(s["mean"]), number(s["std"])
+
+
+def _log_scale(ax, values: Sequence[float]) -> None:
+    v = np.array([x for x in values if math.isfinite(x) and x > 0])
+    if len(v) and v.max() / v.min() > 30:
+        ax.set_yscale("log")
+
+
+def plot_sweep(data: dict[str, Any], path: str | Path, dpi: int = 100) -> Path:
+    """IAE (mean ± std over seeds) against the plant-effects scale, one line per policy."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.add_subplot()
+    scales, labels, vals = data["settings"]["scales"], [c["label"] for c in data["cases"]], []
+    for p in data["policies"]:
+        m, s = np.array([_iae(data, lab, p) for lab in labels]).T
+        if np.all(np.isnan(m)):
+            continue
+        ax.errorbar(scales, m, yerr=s, marker="o", capsize=3, label=policy_label(p))
+        vals.extend(m)
+    _log_scale(ax, vals)
+    ax.axvline(1.0, color="0.6", ls=":", lw=1)
+    ax.set_xlabel("plant effects scale k (PlantEffects.paper().scaled(k); 1 = paper preset)")
+    ax.set_ylabel("IAE (eq. 48)")
+    ax.set_title(f"model mismatch sweep, seeds {seed_text(data['seeds'])}")
+    ax.legend()
+    return save_figure(fig, Path(path), dpi)
+
+
+def plot_bars(data: dict[str, Any], path: str | Path, dpi: int = 100) -> Path:
+    """Grouped bars: IAE (mean, std whiskers) per condition, one bar per policy; n/a where skipped."""
+    fig = _figure(8.0, 4.2)
+    ax = fig.add_subplot()
+    labels = [c["label"] for c in data["cases"]]
+    pols = data["policies"]
+    width = 0.8 / max(len(pols), 1)
+    x = np.arange(len(labels))
+    vals = []
+    for j, p in enumerate(pols):
+        m, s = np.array([_iae(data, lab, p) for lab in labels]).T
+        pos = x + (j - (len(pols) - 1) / 2) * width
+        ax.bar(pos, np.where(np.isfinite(m), m, np.nan), width, yerr=np.nan_to_num(s), capsize=2, label=policy_label(p))
+        for xi, mi in zip(pos, m, strict=True):
+            if not math.isfinite(mi):
+                ax.text(xi, 0.02, "n/a", ha="center", va="bottom", fontsize=8, transform=ax.get_xaxis_transform())
+        vals.extend(m)
+    _log_scale(ax, vals)
+    ax.set_xticks(x, labels, rotation=15)
+    ax.set_ylabel("IAE (eq. 48)")
+    ax.set_title(f"{data['kind']}: IAE per condition, seeds {seed_text(data['seeds'])}")
+    ax.legend(fontsize="small")
+    return save_figure(fig, Path(path), dpi)

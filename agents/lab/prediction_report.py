@@ -1,6 +1,6 @@
 """Fig. 9 of the paper: prediction accuracy of the RNN vs a feed-forward net vs the nominal model.
 
-On the held-out **test** episodes of the PID data set (``agents.datagen``; episodes are
+On the held-out **test** episodes of the PID data set (``agents.lab.datagen``; episodes are
 split by episode, so none of these sequences was seen in training or model selection),
 every model predicts from every sample ``k`` the states ``k+1 .. k+20`` under the logged
 inputs; the report gives the RMSE one step, ``H_p = 3`` steps and 20 steps ahead, per
@@ -21,7 +21,7 @@ Models:
 
 ``fig9_report(out_dir)`` writes ``fig9_table.md``, ``fig9_prediction.png`` and
 ``fig9_report.json`` and returns the figures as a dict; ``prediction_comparison(out_dir)``
-(the hook ``agents.compare`` looks for) returns the written paths.
+(the hook ``agents.lab.compare`` looks for) returns the written paths.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
+from agents.rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
 
 HORIZONS = (1, 3, 20)
 """Steps ahead reported (1, H_p, 20)."""
@@ -105,8 +105,9 @@ def fig9_report(out_dir: str | Path, weights_dir: str | Path | None = None, data
     "files", "n_test_windows", "fnn_training", "rnn_metadata", "wall_time_s"}``; RMSE in
     m (translational) and rad (rotational).
     """
-    from .rnn_cli import DEFAULT_DATA, ensure_data
-    from .rnn_mpc import load_rnn_weights
+    from agents.rnn_mpc import load_rnn_weights
+
+    from .datagen import DEFAULT_DATA, ensure_data
     from .rnn_training import load_sequences, nominal_predictor
 
     t0 = time.perf_counter()
@@ -203,7 +204,7 @@ def _plot(traces, rmse, path: Path) -> Path:
 
 
 def prediction_comparison(out_dir: str | Path) -> list[Path]:
-    """The hook ``agents.compare.prediction_figure`` calls: writes the report, returns its files."""
+    """The hook ``agents.lab.compare.prediction_figure`` calls: writes the report, returns its files."""
     return [Path(p) for p in fig9_report(out_dir)["files"]]
 
 

@@ -19,22 +19,19 @@ base_vec_env.VecEnv``, as ``DummyVecEnv`` implements them) hold:
   swarm keeps every slot always live (no "dead" slots in the rollout buffer).
 - ``infos[j]["crash_reason"]`` names the crash of a terminated quad.
 
-**Observations** (``ObservationFeatures``, default): a fixed, documented normalization
+**Observations** (``agents.rl.ObservationFeatures``, default): a fixed, documented normalization
 of the per-agent observation into ``F`` features in ``[-FEATURE_CLIP, FEATURE_CLIP]``
 (relative quantities only, so the policy does not depend on where in the arena it
 flies). ``features=False`` passes the raw observation.
 
-**Actions** (``ActionScaling``): normalized ``a in [-1, 1]^A`` -> physical units inside
+**Actions** (``agents.rl.ActionScaling``): normalized ``a in [-1, 1]^A`` -> physical units inside
 the env's action box; in the ``translational`` mode ``a`` is a desired acceleration
 (thrust vector through eq. 1), otherwise a linear map.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import secrets
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,167 +39,13 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from quad_formation_env.config import EnvConfig, PublicConfig
-from quad_formation_env.core import action_bounds
-from quad_formation_env.observations import OBS_BOUND, ObservationLayout
+from agents.rl import FEATURE_CLIP, ActionScaling, ObservationFeatures
+from quad_formation_env.config import EnvConfig
+from quad_formation_env.observations import OBS_BOUND
 from quad_formation_env.rewards import CRASH_REASONS
-from quad_formation_env.state import ATTITUDE, RATES, VELOCITY
 from quad_formation_env.vector_env import SwarmBatch, make_env_config
 
-FEATURE_CLIP = 5.0
-"""Features are clipped to [-FEATURE_CLIP, FEATURE_CLIP]."""
-
-FEATURES_VERSION = "features_v1"
-
 REWARD_TRANSFORMS = ("linear", "log", "bounded")
-
-
-class ObservationFeatures:
-    """Normalized policy input ``(..., F)`` float32 from per-agent observations ``(..., D)``.
-
-    Only the agent's own observation is used (what ``Policy.act`` gets). Parts, in order:
-
-    ==================  ========  ==================================================  =======
-    part                size      value                                               scale
-    ==================  ========  ==================================================  =======
-    position_error      3         r_i - p_i [m]                                       1/2 m
-    velocity_error      3         v_ref - v_i [m/s]                                   1/2 m/s
-    ref_acceleration    3         trajectory acceleration [m/s^2]                     1/4
-    preview             3 H       r_i(k+j) - r_i(k), j = 1..H [m] (feed-forward)       1/2 m
-    attitude            3         phi, theta, wrap(psi - psi_r) [rad]                 1/0.5
-    rates               3         Euler rates [rad/s]                                 1/1
-    attitude_ref        2         phi_r, theta_r of eq. (1) [rad]                     1/0.5
-    velocity            3         own velocity [m/s] (drag depends on it)             1/5
-    leader_flag         1         1 for the leader                                    1
-    proximity           3 (N-1)   per neighbour: unit vector to it times              1
-                                  max(0, 1 - d / (3 D_safe)); zero when far / masked
-    ==================  ========  ==================================================  =======
-    """
-
-    def __init__(self, layout: ObservationLayout, d_safe_m: float) -> None:
-        self.layout = layout
-        self.d_safe_m = float(d_safe_m)
-        self.n_neighbors = layout.n_quads - 1
-        self.size = 3 + 3 + 3 + 3 * layout.preview_steps + 3 + 3 + 2 + 3 + 1 + 3 * self.n_neighbors
-
-    @classmethod
-    def for_config(cls, config: PublicConfig) -> ObservationFeatures:
-        return cls(ObservationLayout(config.n_quads, config.preview_steps), config.d_safe_m)
-
-    def spec(self) -> dict[str, Any]:
-        """JSON-able description (rebuild with ``from_spec``)."""
-        return {"kind": FEATURES_VERSION, "n_quads": self.layout.n_quads, "preview_steps": self.layout.preview_steps,
-                "d_safe_m": self.d_safe_m, "size": self.size, "clip": FEATURE_CLIP}
-
-    @classmethod
-    def from_spec(cls, spec: dict[str, Any]) -> ObservationFeatures:
-        if spec.get("kind") != FEATURES_VERSION:
-            raise ValueError(f"unknown observation feature kind {spec.get('kind')!r}; "
-                             f"this version reads {FEATURES_VERSION!r}")
-        return cls(ObservationLayout(int(spec["n_quads"]), int(spec["preview_steps"])), float(spec["d_safe_m"]))
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        lay = self.layout
-        obs = np.asarray(obs, dtype=np.float32)
-        state = lay.get(obs, "state")
-        err = lay.get(obs, "position_error")
-        att_ref = lay.get(obs, "attitude_ref")
-        att = state[..., ATTITUDE].copy()
-        att[..., 2] = (att[..., 2] - att_ref[..., 2] + math.pi) % (2 * math.pi) - math.pi
-        vel = state[..., VELOCITY]
-        preview = lay.get(obs, "preview") - err[..., None, :]
-        parts = [
-            err / 2.0,
-            (lay.get(obs, "ref_velocity") - vel) / 2.0,
-            lay.get(obs, "ref_acceleration") / 4.0,
-            preview.reshape(obs.shape[:-1] + (-1,)) / 2.0,
-            att / 0.5,
-            state[..., RATES],
-            att_ref[..., :2] / 0.5,
-            vel / 5.0,
-            lay.get(obs, "leader_flag"),
-        ]
-        if self.n_neighbors:
-            rel = lay.get(obs, "neighbor_rel_position")
-            mask = lay.get(obs, "neighbor_mask")[..., None]
-            dist = np.linalg.norm(rel, axis=-1, keepdims=True)
-            close = np.maximum(0.0, 1.0 - dist / (3.0 * self.d_safe_m)) * mask
-            parts.append((rel / np.maximum(dist, 1e-6) * close).reshape(obs.shape[:-1] + (-1,)))
-        out = np.concatenate(parts, axis=-1).astype(np.float32)
-        np.nan_to_num(out, copy=False, nan=0.0, posinf=FEATURE_CLIP, neginf=-FEATURE_CLIP)
-        return np.clip(out, -FEATURE_CLIP, FEATURE_CLIP, out=out)
-
-
-@dataclass(frozen=True)
-class ActionScaling:
-    """Normalized action ``a in [-1, 1]^A`` -> physical units, inside the env's action box.
-
-    ``kind="acceleration"`` (default for ``translational`` ``[U1, u_x, u_y]``): ``a`` is a
-    desired acceleration ``a_des = acc_scale * a`` [m/s^2] (earth frame, x, y, z), turned
-    into the thrust vector ``f = m (a_des + g e_z)`` with the *nominal* mass and eq. (1):
-    ``U1 = |f|``, ``u_x = f_x / |f|``, ``u_y = f_y / |f|`` (the PID's step 2; ``a = 0`` is the
-    nominal hover). The policy then learns a feedback law in acceleration units instead of
-    the nonlinear thrust geometry. Default ``acc_scale = 6 m/s^2`` per axis (tilt 0.55 rad,
-    inside the attitude loop's 0.6 rad cap; U1 between 8 and 34 N).
-
-    ``kind="linear"`` (default for ``thrust_torque`` ``[U1..U4]``): ``center + half_range * a``
-    with U1 = m g (1 + a0) and U2, U3 = 10 a N m, U4 = 2 a N m (a fifth of Table 2's torque
-    ranges: enough authority, a gentler exploration).
-    """
-
-    kind: str
-    low: tuple[float, ...]
-    high: tuple[float, ...]
-    center: tuple[float, ...] = ()
-    half_range: tuple[float, ...] = ()
-    acc_scale_mps2: tuple[float, float, float] = (6.0, 6.0, 6.0)
-    mass_kg: float = 0.0
-    gravity_mps2: float = 9.81
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("linear", "acceleration"):
-            raise ValueError(f"unknown ActionScaling kind {self.kind!r}; valid: linear, acceleration")
-        if self.kind == "acceleration" and len(self.low) != 3:
-            raise ValueError("acceleration actions need the translational action mode ([U1, u_x, u_y])")
-
-    @classmethod
-    def for_config(cls, config: PublicConfig, kind: str | None = None) -> ActionScaling:
-        low, high, _ = action_bounds(config)
-        lo, hi = tuple(map(float, low)), tuple(map(float, high))
-        hover = config.params.hover_thrust_n
-        kind = kind or ("acceleration" if config.action_mode == "translational" else "linear")
-        if kind == "acceleration":
-            return cls("acceleration", lo, hi, mass_kg=config.params.mass_kg, gravity_mps2=config.params.gravity_mps2)
-        if config.action_mode == "translational":
-            tilt = math.sin(config.attitude_gains.max_tilt_rad)
-            return cls("linear", lo, hi, (hover, 0.0, 0.0), (hover, tilt, tilt))
-        return cls("linear", lo, hi, (hover, 0.0, 0.0, 0.0), (hover, 10.0, 10.0, 2.0))
-
-    @property
-    def dim(self) -> int:
-        return len(self.low)
-
-    def spec(self) -> dict[str, Any]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
-
-    @classmethod
-    def from_spec(cls, spec: dict[str, Any]) -> ActionScaling:
-        kw = {k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in spec.items()}
-        return cls(**kw)
-
-    def to_physical(self, action: np.ndarray) -> np.ndarray:
-        """``(..., A)`` normalized -> ``(..., A)`` float64 physical units."""
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        if self.kind == "linear":
-            return np.clip(np.asarray(self.center) + np.asarray(self.half_range) * a, self.low, self.high)
-        f = self.mass_kg * (a * np.asarray(self.acc_scale_mps2))
-        f[..., 2] += self.mass_kg * self.gravity_mps2
-        u1 = np.linalg.norm(f, axis=-1)
-        out = np.empty(a.shape)
-        out[..., 0] = np.clip(u1, self.low[0], self.high[0])
-        out[..., 1] = f[..., 0] / u1
-        out[..., 2] = f[..., 1] / u1
-        return out
 
 
 class SwarmVecEnv(VecEnv):

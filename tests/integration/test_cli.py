@@ -70,7 +70,7 @@ def test_bad_arguments_exit_2_with_the_valid_values(argv, expect, capsys):
 def test_every_option_has_help(capsys):
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert set(sub.choices) == {c.name for c in cli.SUBCOMMANDS} >= {"evaluate", "generate-data", "render"}
+    assert set(sub.choices) == {c.name for c in cli.COMMANDS} >= {"evaluate", "generate-data", "render"}
     for name, p in sub.choices.items():
         for action in p._actions:
             assert action.help, f"{name}: option {action.option_strings} has no help"
@@ -128,7 +128,7 @@ def test_a_new_subcommand_is_one_row(monkeypatch, capsys):
         seen["n"] = args.n
         return 0
 
-    monkeypatch.setattr(cli, "SUBCOMMANDS", [*cli.SUBCOMMANDS, cli.Subcommand("count-sheep", "train it", add, run)])
+    monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, cli.Subcommand("count-sheep", "train it", add, run)))
     assert cli.main(["count-sheep", "--n", "3"]) == 0 and seen == {"n": 3}
 
 

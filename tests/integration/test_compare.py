@@ -16,16 +16,9 @@ from pathlib import Path
 import pytest
 
 from agents import base, cli
-from agents.compare import (
-    Case,
-    compare,
-    generalize,
-    iae_table,
-    metrics_table,
-    mismatch_sweep,
-    plot_bars,
-    plot_sweep,
-)
+from agents.lab.compare import Case, compare, generalize, mismatch_sweep
+from agents.lab.plots import plot_bars, plot_sweep
+from agents.lab.tables import iae_table, metrics_table
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 sys.path.insert(0, str(SCRIPTS))
@@ -172,10 +165,10 @@ def test_make_results_builds_the_page(runs, tmp_path):
 def test_fig9_hook_is_called_once_and_reused(tmp_path, monkeypatch):
     import types
 
-    from agents import compare as compare_mod
+    from agents.lab import compare as compare_mod
 
     src = tmp_path / "fake_fig9.py"
-    src.write_text("# stand-in for agents.prediction_report\n")
+    src.write_text("# stand-in for agents.lab.prediction_report\n")
     calls = []
 
     def prediction_comparison(out_dir):

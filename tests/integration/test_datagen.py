@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.datagen import (
+from agents.lab.datagen import (
     DataConfig,
     RandomSteps,
     content_sha256,

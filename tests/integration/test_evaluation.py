@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import quad_formation_env as qf
-from agents import plots
-from agents.evaluation import EvaluationResult, aggregate, evaluate, run_episode
+from agents.lab import plots
+from agents.lab.evaluation import EvaluationResult, aggregate, evaluate, run_episode
 from agents.pid import CascadedPID, TranslationalPID
 from quad_formation_env.metrics import EpisodeRecord, compute_metrics
 

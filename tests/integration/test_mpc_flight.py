@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.evaluation import evaluate
+from agents.lab.evaluation import evaluate
 from agents.mpc import ConventionalMPC
 from quad_formation_env.config import make_config
 

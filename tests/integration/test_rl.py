@@ -11,8 +11,16 @@ from stable_baselines3 import PPO, SAC
 
 import quad_formation_env as qf
 from agents.cli import main as cli_main
-from agents.rl import DEFAULT_WEIGHTS, RLPolicy, load_policy, policy_metadata, save_policy
-from agents.sb3_adapter import ActionScaling, ObservationFeatures, SwarmVecEnv
+from agents.lab.sb3_adapter import SwarmVecEnv
+from agents.rl import (
+    DEFAULT_WEIGHTS,
+    ActionScaling,
+    ObservationFeatures,
+    RLPolicy,
+    load_policy,
+    policy_metadata,
+    save_policy,
+)
 
 
 def test_slots_are_single_env_quads_seeded_s_plus_m():
@@ -158,7 +166,7 @@ def test_rl_policy_checks_the_env():
 def test_shipped_policy_flies_through_the_harness():
     if not DEFAULT_WEIGHTS.with_suffix(".json").is_file():
         pytest.skip("no shipped weights")
-    from agents.evaluation import evaluate
+    from agents.lab.evaluation import evaluate
 
     result = evaluate("ppo", "paper", seeds=[0], overrides={"duration_s": 5.0}, record=False)
     assert result.summary["crashes"]["mean"] == 0
@@ -183,7 +191,7 @@ def test_train_rl_cli_smoke(tmp_path):
 def test_shipped_ppo_on_the_paper_scenario():
     """The shipped policy reproduces its recorded metrics and flies safely; its IAE is within 25 %
     of the PID's (it reached 2.51 vs 2.19: see agents/weights/ppo_paper.json)."""
-    from agents.evaluation import evaluate
+    from agents.lab.evaluation import evaluate
 
     meta = json.loads(DEFAULT_WEIGHTS.with_suffix(".json").read_text())
     ppo = evaluate("ppo", "paper", seeds=range(10), record=False)
@@ -195,7 +203,7 @@ def test_shipped_ppo_on_the_paper_scenario():
 
 
 def test_train_sac_smoke(tmp_path):
-    from agents.rl import TrainSettings, train
+    from agents.lab.rl_training import TrainSettings, train
 
     settings = TrainSettings(algorithm="sac", total_steps=600, num_swarms=1, batch_size=32, net_arch=(16,),
                              activation="relu", sac_gradient_steps=1, progress=False)

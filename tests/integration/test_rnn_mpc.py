@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import quad_formation_env
-from agents.evaluation import evaluate
+from agents.lab.evaluation import evaluate
 from agents.mpc import ConventionalMPC
 from agents.predictors import Predictor
 from agents.rnn import SUBSYSTEMS, DynamicalRNN

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.prediction_report import HORIZONS, MODELS, _windows_np, fig9_report, online_rollouts, rmse_by_horizon
+from agents.lab.prediction_report import HORIZONS, MODELS, _windows_np, fig9_report, online_rollouts, rmse_by_horizon
 from agents.rnn import SUBSYSTEMS, AdaptConfig, DynamicalRNN, rnn_rollout_np
-from agents.rnn_training import save_weights
+from agents.weights_io import save_weights
 from quad_formation_env import dynamics
 from quad_formation_env.params import QuadParams, pack
 

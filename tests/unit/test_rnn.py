@@ -9,17 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.rnn import (
-    A_EPS_PER_S,
-    W1_UNIT,
-    AdaptConfig,
-    DynamicalRNN,
-    FNNPredictor,
-    OnlineAdapter,
-    RNNWeights,
-    rnn_rollout_np,
-)
-from agents.rnn_training import (
+from agents.lab.rnn_training import (
     RNNTrainConfig,
     compute_scaling,
     load_sequences,
@@ -29,6 +19,16 @@ from agents.rnn_training import (
     save_weights,
     train_fnn,
     train_rnn,
+)
+from agents.rnn import (
+    A_EPS_PER_S,
+    W1_UNIT,
+    AdaptConfig,
+    DynamicalRNN,
+    FNNPredictor,
+    OnlineAdapter,
+    RNNWeights,
+    rnn_rollout_np,
 )
 from quad_formation_env import dynamics
 from quad_formation_env.params import PlantEffects, QuadParams, pack

@@ -1,0 +1,7 @@
+"""``python -m agents.cli``: the ``quad-formation`` console script."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
