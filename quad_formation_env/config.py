@@ -16,11 +16,33 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .attitude import AttitudeGains
-from .formation import FORMATIONS, Formation, paper_square
+from .formation import FORMATIONS, Formation, paper_square, unreachable_at_start
 from .params import Disturbance, Limits, PlantEffects, QuadParams
 from .trajectories import Helix, Trajectory, make_trajectory
 
 ACTION_MODES = ("thrust_torque", "translational")
+
+_KINDS = {
+    "float": ("a number", lambda v: isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)),
+    "int": ("an int", lambda v: isinstance(v, (int, np.integer)) and not isinstance(v, bool)),
+    "bool": ("a bool", lambda v: isinstance(v, (bool, np.bool_))),
+    "str": ("a str", lambda v: isinstance(v, str)),
+}
+
+
+def check_field_types(obj) -> None:
+    """``TypeError`` naming the field, the expected and the given type for any field of a config
+    dataclass whose value has the wrong type (fields annotated float/int/bool/str or a config class)."""
+    owner = type(obj).__name__
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        kind = _KINDS.get(f.type)
+        if kind is None:
+            cls = _CLASSES.get(f.type)
+            if cls is not None and not isinstance(v, cls):
+                raise TypeError(f"{owner}.{f.name} must be a {cls.__name__}, got {type(v).__name__} {v!r:.60}")
+        elif not kind[1](v):
+            raise TypeError(f"{owner}.{f.name} must be {kind[0]}, got {type(v).__name__} {v!r:.60}")
 
 
 @dataclass(frozen=True)
@@ -45,6 +67,7 @@ class RewardWeights:
     """Once, on the step the agent crashes."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if not (math.isfinite(v) and v >= 0):
@@ -85,6 +108,7 @@ class PublicConfig:
     """Gains of the built-in attitude loop of the translational mode."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
         if not 0 < self.d_safe_m < self.d_com_m:
@@ -94,14 +118,15 @@ class PublicConfig:
         ratio = self.physics_hz / self.control_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f"physics_hz must be a multiple of control_hz, got {self.physics_hz} / {self.control_hz}")
+        if self.duration_s * self.control_hz < 1 - 1e-9:
+            raise ValueError(f"duration_s={self.duration_s} is shorter than one control period "
+                             f"({1 / self.control_hz:g} s at control_hz={self.control_hz:g}): 0 steps")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {self.action_mode!r}; valid: {list(ACTION_MODES)}")
-        if int(self.preview_steps) != self.preview_steps or self.preview_steps < 1:
-            raise ValueError(f"preview_steps must be a positive integer, got {self.preview_steps}")
-        if not isinstance(self.formation, Formation):
-            raise ValueError(f"formation must be a Formation, got {type(self.formation).__name__}")
+        if self.preview_steps < 1:
+            raise ValueError(f"preview_steps must be >= 1, got {self.preview_steps}")
         if not hasattr(self.trajectory, "evaluate"):
-            raise ValueError(f"trajectory must have evaluate(t), got {type(self.trajectory).__name__}")
+            raise TypeError(f"trajectory must have evaluate(t), got {type(self.trajectory).__name__}")
 
     @property
     def n_quads(self) -> int:
@@ -144,16 +169,38 @@ class EnvConfig(PublicConfig):
     """Two quads closer than this touch physically."""
     terminate_on_contact: bool = False
     """Whether physical contact is a crash (otherwise only penalized as a collision)."""
+    allow_disconnected_start: bool = False
+    """Accept a formation whose communication graph, cut at ``d_com_m``, is disconnected at the
+    start (otherwise a ``ValueError``: those quads would lose communication from step 1)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not (self.initial_position_std_m >= 0 and self.arena_half_size_m > 0 and self.contact_radius_m >= 0):
             raise ValueError("need initial_position_std_m >= 0, arena_half_size_m > 0, contact_radius_m >= 0")
+        start = self.formation.initial_positions_m
+        outside = np.flatnonzero(np.abs(start).max(-1) > self.arena_half_size_m)
+        if outside.size:
+            raise ValueError(f"quads {[f'quad_{i}' for i in outside.tolist()]} start outside the arena "
+                             f"(|x|, |y|, |z| <= arena_half_size_m={self.arena_half_size_m:g} m)")
+        if not self.allow_disconnected_start:
+            lost = unreachable_at_start(self.formation, self.d_com_m)
+            if lost:
+                more = f" and {len(lost) - 6} more" if len(lost) > 6 else ""
+                shown = ", ".join(f"quad_{i}" for i in lost[:6]) + more
+                raise ValueError(
+                    f"communication graph is disconnected at the start: {shown} cannot reach the leader "
+                    f"quad_{self.formation.leader} over graph links shorter than d_com_m={self.d_com_m:g} m; use a "
+                    f"larger d_com_m, a denser topology (e.g. formation.line(n, topology='chain')), "
+                    f"or allow_disconnected_start=True")
 
     def public(self) -> PublicConfig:
         """The read-only part a controller may be given."""
         names = [f.name for f in dataclasses.fields(PublicConfig)]
         return PublicConfig(**{k: getattr(self, k) for k in names})
+
+
+_CLASSES = {"Formation": Formation, "QuadParams": QuadParams, "Limits": Limits, "AttitudeGains": AttitudeGains,
+            "PlantEffects": PlantEffects, "Disturbance": Disturbance, "RewardWeights": RewardWeights}
 
 
 def _tracking(**_: object) -> dict:
@@ -174,34 +221,76 @@ SCENARIOS: dict[str, dict] = {
 """Named presets. Each is the paper setup with some fields changed."""
 
 
+ANY_N_SCENARIOS = tuple(k for k, v in SCENARIOS.items() if v.get("formation") in FORMATIONS
+                        and v["formation"] != "paper_square")
+"""Scenarios whose formation family takes any ``n_quads`` (the others have a fixed formation)."""
+
+
+def config_keywords() -> list[str]:
+    """Every keyword ``make_config`` (and so ``parallel_env``) accepts besides the scenario."""
+    return sorted({f.name for f in dataclasses.fields(EnvConfig) if f.name != "scenario"} | {"n_quads"})
+
+
+def unexpected_keywords(names, valid) -> TypeError:
+    """The ``TypeError`` Python raises for unknown keywords, with the valid names listed."""
+    names = sorted(names)
+    quoted = ", ".join(repr(n) for n in names)
+    plural = "s" if len(names) > 1 else ""
+    return TypeError(f"unexpected keyword argument{plural} {quoted}; valid: {', '.join(sorted(valid))}")
+
+
 def make_config(scenario: str = "paper", **overrides) -> EnvConfig:
     """Build an ``EnvConfig`` from a preset name and keyword overrides.
 
     Besides every ``EnvConfig`` field, two convenience keywords are accepted:
-    ``n_quads`` (with a formation preset name) and ``formation`` / ``trajectory``
-    given by name (``"v"``, ``"figure_eight"``...). Formations built by name start in
-    formation around the trajectory's start point.
+    ``n_quads`` (with a scenario of ``ANY_N_SCENARIOS`` or a formation name) and
+    ``formation`` / ``trajectory`` given by name (``"v"``, ``"figure_eight"``...).
+    Formations built by name start in formation around the trajectory's start point.
+    ``n_quads`` never changes a fixed formation: ``make_config("paper", n_quads=6)`` is a
+    ``ValueError`` naming the scenarios that take any N. Unknown keywords raise ``TypeError``,
+    values of the wrong type ``TypeError``, invalid values ``ValueError``.
     """
+    if not isinstance(scenario, str):
+        raise TypeError(f"scenario must be a str, got {type(scenario).__name__} {scenario!r:.60}")
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid: {sorted(SCENARIOS)}")
-    valid = {f.name for f in dataclasses.fields(EnvConfig)} | {"n_quads"}
-    unknown = sorted(set(overrides) - valid)
+    valid = config_keywords()
+    unknown = set(overrides) - set(valid)
     if unknown:
-        raise ValueError(f"unknown configuration keyword(s) {unknown}; valid: {sorted(valid)}")
+        raise unexpected_keywords(unknown, valid)
+    n_quads = overrides.get("n_quads")
+    if n_quads is not None:
+        if not isinstance(n_quads, (int, np.integer)) or isinstance(n_quads, bool):
+            raise TypeError(f"n_quads must be an int, got {type(n_quads).__name__} {n_quads!r:.60}")
+        if n_quads < 1:
+            raise ValueError(f"n_quads must be >= 1, got {n_quads}")
     preset = dict(SCENARIOS[scenario])
     builder = preset.pop("builder", None)
     fields_ = {**preset, **(builder() if builder else {}), **overrides, "scenario": scenario}
-    n_quads = fields_.pop("n_quads", None)
+    fields_.pop("n_quads", None)
     if isinstance(fields_.get("trajectory"), str):
         fields_["trajectory"] = make_trajectory(fields_["trajectory"])
     trajectory = fields_.get("trajectory", Helix())
     formation = fields_.get("formation")
-    if isinstance(formation, str) or (formation is None and n_quads is not None):
-        name = formation or "line"
-        if name not in FORMATIONS:
-            raise ValueError(f"unknown formation {name!r}; valid: {sorted(FORMATIONS)}")
+    explicit = "formation" in overrides
+    if isinstance(formation, str):
+        if formation not in FORMATIONS:
+            raise ValueError(f"unknown formation {formation!r}; valid: {sorted(FORMATIONS)}")
+        fixed = formation == "paper_square" and not explicit
+        if fixed and n_quads not in (None, 5):
+            raise _fixed_formation(scenario, 5, n_quads)
         start = np.asarray(trajectory.evaluate(0.0)[0], dtype=float)
-        fields_["formation"] = FORMATIONS[name](5 if n_quads is None else n_quads, start_m=start)
-    elif n_quads is not None and formation.n_quads != n_quads:
-        raise ValueError(f"n_quads={n_quads} disagrees with the given formation's {formation.n_quads} quads")
+        fields_["formation"] = FORMATIONS[formation](5 if n_quads is None else int(n_quads), start_m=start)
+    elif n_quads is not None:
+        count = paper_square().n_quads if formation is None else getattr(formation, "n_quads", None)
+        if count is not None and count != n_quads:
+            if explicit:
+                raise ValueError(f"n_quads={n_quads} disagrees with the given formation's {count} quads")
+            raise _fixed_formation(scenario, count, n_quads)
     return EnvConfig(**fields_)
+
+
+def _fixed_formation(scenario: str, count: int, n_quads: int) -> ValueError:
+    return ValueError(f"scenario {scenario!r} has a fixed {count}-quad formation, so n_quads={n_quads} would change "
+                      f"it; scenarios that take any N: {', '.join(ANY_N_SCENARIOS)} (or pass formation='line', 'v' "
+                      f"or 'grid')")

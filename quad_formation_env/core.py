@@ -77,6 +77,18 @@ def action_bounds(config) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     return low, high, TRANSLATIONAL_NAMES
 
 
+def from_normalized(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Normalized actions ``(..., A)`` in [-1, 1] -> physical ``mid + half * clip(a, -1, 1)``
+    (``mid, half`` of the box ``[low, high]``), float64. Non-finite entries pass through
+    unchanged, so the core's finiteness check names them instead of the clip hiding an inf."""
+    a = np.asarray(a, dtype=np.float64)
+    phys = (high + low) / 2 + (high - low) / 2 * np.clip(a, -1.0, 1.0)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        phys[bad] = a[bad]
+    return phys
+
+
 def hover_action(config) -> np.ndarray:
     """(A,) the nominal hover command (``U1 = m g``, no torque / no tilt): the 'previous action' at reset."""
     a = np.zeros(INPUT_DIM if config.action_mode == "thrust_torque" else 3)

@@ -101,15 +101,28 @@ def check_topology(adj: np.ndarray) -> None:
     n = len(adj)
     if adj.shape != (n, n) or not np.array_equal(adj, adj.T) or np.any(np.diag(adj)):
         raise ValueError("adjacency must be a symmetric (N, N) boolean matrix with no self loops")
-    seen = np.zeros(n, dtype=bool)
-    seen[0] = True
+    lost = np.flatnonzero(~_reached(adj, 0)).tolist()
+    if lost:
+        raise ValueError(f"topology is disconnected: quads {lost} are unreachable from quad 0")
+
+
+def _reached(adj: np.ndarray, root: int) -> np.ndarray:
+    """(N,) bool: nodes reachable from ``root`` over the links of ``adj`` (breadth first)."""
+    seen = np.zeros(len(adj), dtype=bool)
+    seen[root] = True
     frontier = seen.copy()
     while frontier.any():
         frontier = adj[frontier].any(axis=0) & ~seen
         seen |= frontier
-    if not seen.all():
-        lost = np.flatnonzero(~seen).tolist()
-        raise ValueError(f"topology is disconnected: quads {lost} are unreachable from quad 0")
+    return seen
+
+
+def unreachable_at_start(formation: Formation, d_com_m: float) -> list[int]:
+    """Quads the leader cannot reach at the start over graph links no longer than ``d_com_m``
+    (between the nominal initial positions); empty when communication is connected."""
+    p = formation.initial_positions_m
+    dist = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+    return np.flatnonzero(~_reached(formation.adjacency & (dist <= d_com_m), formation.leader)).tolist()
 
 
 def paper_square(start_m=(5.0, 0.0, 0.0), topology: str = "star") -> Formation:

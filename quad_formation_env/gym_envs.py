@@ -19,6 +19,7 @@ from gymnasium import spaces
 
 from .observations import OBS_BOUND
 from .parallel_env import QuadFormationParallelEnv
+from .rewards import INFO_REWARD_KEYS
 
 
 class QuadFormationTeamEnv(gym.Env):
@@ -27,10 +28,11 @@ class QuadFormationTeamEnv(gym.Env):
     ## Action Space
 
     ``Box(-1, 1, (N * A,), float32)``: every quad's action, normalized, concatenated in
-    agent order. ``a_phys = low + (a + 1) / 2 * (high - low)`` with the per-agent
+    agent order. ``a_phys = mid + half * clip(a, -1, 1)`` with the per-agent
     bounds of the parallel env (``thrust_torque``: A = 4, [U1..U4]; ``translational``:
-    A = 3, [U1, u_x, u_y]). Values outside [-1, 1] are clipped (``info["action_clipped"]``);
-    non-finite values raise ``ValueError``.
+    A = 3, [U1, u_x, u_y]); the parallel env's ``normalized_actions=True`` mode does the map.
+    Values outside [-1, 1] are clipped (``info["action_clipped"]``); non-finite values
+    (NaN, +-inf) raise ``ValueError``.
 
     ## Observation Space
 
@@ -53,14 +55,16 @@ class QuadFormationTeamEnv(gym.Env):
     ``gymnasium.make("QuadFormation-v0", render_mode=None, **overrides)`` with any
     ``EnvConfig`` field (``make_config``); ``scenario`` picks the preset.
 
-    ``info``: ``agents`` (the parallel env's per-agent infos), ``reward_terms`` (each
-    term summed over quads), ``action_clipped``.
+    ``info``: ``agents`` (the parallel env's per-agent infos, numeric leaves only),
+    ``reward_position`` ... ``reward_crash`` (each term summed over quads), ``action_clipped``.
+    Unknown keywords raise ``TypeError`` (so wrappers that probe with extra keywords, such as
+    torchrl's ``GymEnv`` with ``frameskip``, fall back as they expect).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
 
     def __init__(self, scenario: str = "paper", render_mode: str | None = None, **overrides: Any) -> None:
-        self.par = QuadFormationParallelEnv(scenario, render_mode=render_mode, **overrides)
+        self.par = QuadFormationParallelEnv(scenario, render_mode=render_mode, normalized_actions=True, **overrides)
         self.config = self.par.config
         self.public_config = self.par.public_config
         self.layout = self.par.layout
@@ -70,8 +74,6 @@ class QuadFormationTeamEnv(gym.Env):
         n, a = core.n_quads, core.action_dim
         self._agents = self.par.possible_agents
         self._shape = (n * a,)
-        self._mid = ((core.action_high + core.action_low) / 2).reshape(1, a)
-        self._half = ((core.action_high - core.action_low) / 2).reshape(1, a)
         self._n, self._a = n, a
         self.action_space = spaces.Box(-1.0, 1.0, self._shape, dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n * core.obs_dim,), dtype=np.float32)
@@ -89,20 +91,17 @@ class QuadFormationTeamEnv(gym.Env):
             raise ValueError(f"action must be numeric with shape {self._shape}: {e}") from e
         if act.shape != self._shape:
             raise ValueError(f"action must have shape {self._shape} (N quads x A values in [-1, 1]), got {act.shape}")
-        clipped = np.clip(act, -1.0, 1.0)
-        phys = self._mid + self._half * clipped.reshape(self._n, self._a)
-        _, rewards, terms, truncs, infos = self.par.step(dict(zip(self._agents, phys, strict=True)))
+        _, rewards, terms, truncs, infos = self.par.step(dict(zip(self._agents, act.reshape(self._n, self._a),
+                                                                  strict=True)))
         terminated = any(terms.values())
         truncated = any(truncs.values()) and not terminated
-        team_terms = dict.fromkeys(next(iter(infos.values()))["reward_terms"], 0.0)
-        for info in infos.values():
-            for k, v in info["reward_terms"].items():
-                team_terms[k] += v
-        info = {
-            "agents": infos,
-            "reward_terms": team_terms,
-            "action_clipped": bool(np.any(clipped != act)) or any(i["action_clipped"] for i in infos.values()),
-        }
+        info: dict[str, Any] = {"agents": infos}
+        for key in INFO_REWARD_KEYS:
+            total = 0.0
+            for agent_info in infos.values():
+                total += agent_info[key]
+            info[key] = total
+        info["action_clipped"] = any(i["action_clipped"] for i in infos.values())
         return self.par.observation_array.reshape(-1), float(sum(rewards.values())), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:

@@ -11,10 +11,10 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .config import EnvConfig, make_config
-from .core import SwarmCore
+from .config import EnvConfig, config_keywords, make_config, unexpected_keywords
+from .core import SwarmCore, from_normalized
 from .observations import OBS_BOUND
-from .rewards import CRASH_REASONS, TERMS
+from .rewards import INFO_REWARD_KEYS
 from .state import STATE_DIM
 
 
@@ -43,6 +43,8 @@ class QuadFormationParallelEnv(ParallelEnv):
 
     Physical units, hard limits (Table 2); finite out-of-range values are clipped and
     reported (``infos[a]["action_clipped"]``), non-finite values raise ``ValueError``.
+    With ``normalized_actions=True`` every action space is ``Box(-1, 1, (A,))`` instead and
+    ``a_phys = mid + half * clip(a, -1, 1)`` (as the Gymnasium ids), clipping reported the same way.
 
     - ``thrust_torque`` (default): ``Box(limits.u_low, limits.u_high, (4,))`` =
       ``[U1 in [0, 60] N, U2, U3 in [-50, 50] N m, U4 in [-10, 10] N m]``.
@@ -73,7 +75,7 @@ class QuadFormationParallelEnv(ParallelEnv):
     position, velocity and attitude tracking (squared errors), action change
     (normalized), collision (neighbours closer than D_safe, eq. 8), communication
     (graph neighbours farther than D_com, eqs. 9/16), state-constraint violations
-    (Table 2) and a crash penalty. Each term is in ``infos[a]["reward_terms"]``.
+    (Table 2) and a crash penalty. Each term is in ``infos[a]["reward_<term>"]`` (``rewards.INFO_REWARD_KEYS``).
 
     ## Starting State
 
@@ -86,7 +88,8 @@ class QuadFormationParallelEnv(ParallelEnv):
     - ``terminated`` (that agent only): crash, i.e. ``|phi|`` or ``|theta|`` beyond
       ``limits.tilt_crash_rad`` (pi/2), non-finite or huge state (physics blow-up),
       leaving the arena, or physical contact when ``terminate_on_contact``. The reason
-      is ``infos[a]["crash_reason"]``. A done agent's state is frozen; actions for it are ignored;
+      is ``infos[a]["crash_reason"]`` (an int code, names in ``CRASH_REASONS``). A done agent's
+      state is frozen; actions for it are ignored;
       it stays visible in the others' observations but no longer counts for their collision
       and communication terms. Once the leader is done, followers track the desired path
       ``p_traj + offset_i`` instead of its frozen position.
@@ -96,16 +99,19 @@ class QuadFormationParallelEnv(ParallelEnv):
     ## Arguments
 
     ``QuadFormationParallelEnv(scenario="paper", render_mode=None, *, config=None,
-    max_cycles=None, **overrides)``: a preset name of ``config.SCENARIOS`` and any
-    ``EnvConfig`` field (``make_config``), or a ready ``config``; ``max_cycles`` sets
-    ``duration_s = max_cycles / control_hz``; ``render_mode`` "rgb_array" or "human".
-    Invalid configurations raise ``ValueError`` here.
+    max_cycles=None, normalized_actions=False, **overrides)``: a preset name of
+    ``config.SCENARIOS`` and any ``EnvConfig`` field (``make_config``), or a ready ``config``;
+    ``max_cycles`` sets ``duration_s = max_cycles / control_hz``; ``render_mode`` "rgb_array"
+    or "human". Unknown keywords and values of the wrong type raise ``TypeError``, invalid
+    values ``ValueError``, here.
 
-    ``infos[agent]`` keys: ``reward_terms`` (dict), ``applied_action`` ((4,) [U1..U4]
-    applied; the period mean in ``translational`` mode), ``action_clipped``, ``collisions``,
-    ``comm_losses``, ``violations``,
-    ``crash_reason`` (None or a name), ``time_s``, and for evaluation
-    ``ref_position``, ``path_position`` (trajectory + offset), ``attitude_ref`` ((3,) each).
+    ``infos[agent]`` holds numeric leaves only (so torchrl, RLlib and SuperSuit take it as is):
+    ``reward_position`` ... ``reward_crash`` (float, each weighted term; they sum to the reward),
+    ``applied_action`` ((4,) [U1..U4] applied; the period mean in ``translational`` mode),
+    ``action_clipped`` (bool), ``collisions``, ``comm_losses``, ``violations`` (int counts),
+    ``crash_reason`` (int code, 0 = none; ``CRASH_REASONS[code]`` is its name), ``time_s``, and
+    for evaluation ``ref_position``, ``path_position`` (trajectory + offset), ``attitude_ref``
+    ((3,) float64 each). An agent that is done gets no infos entry after its last step.
     Harness-only attributes: ``env.config`` (with plant effects), ``env.physical_state``
     ((N, 12) float64 copy), ``env.references`` ((N, 3) references of every quad),
     ``env.time_s``. Policies get ``env.public_config``. Randomness: every draw comes from
@@ -114,27 +120,32 @@ class QuadFormationParallelEnv(ParallelEnv):
 
     ## Version History
 
-    - v0: initial release.
+    - v0: initial release; 0.2.0: flat numeric infos (``reward_<term>`` keys, int ``crash_reason``),
+      ``normalized_actions``.
     """
 
     metadata = {"name": "quad_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 4,
                 "is_parallelizable": True}
 
     def __init__(self, scenario: str = "paper", render_mode: str | None = None, *, config: EnvConfig | None = None,
-                 max_cycles: int | None = None, **overrides: Any) -> None:
+                 max_cycles: int | None = None, normalized_actions: bool = False, **overrides: Any) -> None:
         if config is None:
             config = make_config(scenario, **overrides)
         elif not isinstance(config, EnvConfig):
-            raise ValueError(f"config must be an EnvConfig (see make_config), got {type(config).__name__}")
+            raise TypeError(f"config must be an EnvConfig (see make_config), got {type(config).__name__}")
         elif overrides:
-            try:
-                config = dataclasses.replace(config, **overrides)
-            except TypeError as e:
-                raise ValueError(f"invalid configuration override: {e}") from e
+            valid = set(config_keywords()) - {"n_quads"}
+            if set(overrides) - valid:
+                raise unexpected_keywords(set(overrides) - valid, valid)
+            config = dataclasses.replace(config, **overrides)
         if max_cycles is not None:
-            if int(max_cycles) != max_cycles or max_cycles < 1:
-                raise ValueError(f"max_cycles must be a positive integer, got {max_cycles}")
+            if not isinstance(max_cycles, (int, np.integer)) or isinstance(max_cycles, bool):
+                raise TypeError(f"max_cycles must be an int, got {type(max_cycles).__name__} {max_cycles!r:.60}")
+            if max_cycles < 1:
+                raise ValueError(f"max_cycles must be >= 1, got {max_cycles}")
             config = dataclasses.replace(config, duration_s=int(max_cycles) / config.control_hz)
+        if not isinstance(normalized_actions, (bool, np.bool_)):
+            raise TypeError(f"normalized_actions must be a bool, got {type(normalized_actions).__name__}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid: {self.metadata['render_modes']} or None")
         self.config = config
@@ -151,7 +162,11 @@ class QuadFormationParallelEnv(ParallelEnv):
         self._act_shape = (self._core.action_dim,)
         self._act_buf = np.zeros((1, self._n, self._core.action_dim))
         low, high = self._core.action_low, self._core.action_high
-        low32, high32 = low.astype(np.float32), high.astype(np.float32)
+        self.normalized_actions = bool(normalized_actions)
+        if self.normalized_actions:
+            low32, high32 = np.full(low.shape, -1.0, np.float32), np.full(high.shape, 1.0, np.float32)
+        else:
+            low32, high32 = low.astype(np.float32), high.astype(np.float32)
         self._action_spaces = {a: spaces.Box(low32, high32, dtype=np.float32) for a in self.possible_agents}
         self._obs_spaces = {
             a: spaces.Box(-OBS_BOUND, OBS_BOUND, (self.layout.size,), dtype=np.float32) for a in self.possible_agents
@@ -203,15 +218,15 @@ class QuadFormationParallelEnv(ParallelEnv):
         self._live_keys = set(self.agents)
         self._last = out
         obs = out["obs"][0]
-        zeros = dict.fromkeys(TERMS, 0.0)
         infos = {}
         for i, a in enumerate(self.agents):
-            infos[a] = {
-                "reward_terms": dict(zeros), "applied_action": np.zeros(4), "action_clipped": False, "collisions": 0,
-                "comm_losses": 0, "violations": 0, "crash_reason": None, "time_s": 0.0,
+            infos[a] = dict.fromkeys(INFO_REWARD_KEYS, 0.0)
+            infos[a].update({
+                "applied_action": np.zeros(4), "action_clipped": False, "collisions": 0,
+                "comm_losses": 0, "violations": 0, "crash_reason": 0, "time_s": 0.0,
                 "ref_position": out["ref_position"][0, i], "path_position": out["path_position"][0, i],
                 "attitude_ref": out["attitude_ref"][0, i],
-            }
+            })
         if self.render_mode is not None:
             self._get_renderer().reset(self._core.states[0][:, [0, 2, 4]], 0.0)
             if self.render_mode == "human":
@@ -242,6 +257,10 @@ class QuadFormationParallelEnv(ParallelEnv):
             ok = False
         if not ok:
             arr = np.stack([self._parse_action(a, actions[a]) for a in live])
+        norm_clipped = None
+        if self.normalized_actions:
+            norm_clipped = (np.abs(arr) > 1).any(-1).tolist()
+            arr = from_normalized(arr, self._core.action_low, self._core.action_high)
         index = self._index
         if n_live == self._n:
             buf, idx = arr[None], range(self._n)
@@ -262,14 +281,16 @@ class QuadFormationParallelEnv(ParallelEnv):
         path, att = out["path_position"][0], out["attitude_ref"][0]
         t = float(out["time_s"][0])
         infos = {}
-        for a, i in zip(live, idx, strict=True):
+        for k, (a, i) in enumerate(zip(live, idx, strict=True)):
             c = counts[i]
-            infos[a] = {
-                "reward_terms": dict(zip(TERMS, terms[i], strict=True)), "applied_action": applied[i],
-                "action_clipped": clipped[i], "collisions": c[0], "comm_losses": c[1], "violations": c[2],
-                "crash_reason": CRASH_REASONS[reasons[i]],
+            info = dict(zip(INFO_REWARD_KEYS, terms[i], strict=True))
+            info.update({
+                "applied_action": applied[i], "action_clipped": clipped[i] or (norm_clipped is not None
+                                                                               and norm_clipped[k]),
+                "collisions": c[0], "comm_losses": c[1], "violations": c[2], "crash_reason": reasons[i],
                 "time_s": t, "ref_position": refp[i], "path_position": path[i], "attitude_ref": att[i],
-            }
+            })
+            infos[a] = info
         if n_live == self._n:
             observations = dict(zip(live, obs, strict=True))
             rewards = dict(zip(live, rew, strict=True))

@@ -1,7 +1,7 @@
 """Reward terms and termination predicates: batched pure functions of arrays.
 
 Every agent's reward is the sum of the weighted terms below (each <= 0); every
-term is also reported separately (``infos[agent]["reward_terms"]``). Weights come
+term is also reported separately (``infos[agent]["reward_<term>"]``, ``INFO_REWARD_KEYS``). Weights come
 from ``config.RewardWeights``. Per agent i at control step k (after the physics):
 
 ==============  =================================================================  ======
@@ -50,6 +50,8 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 TERMS = ("position", "velocity", "attitude", "action_change", "collision", "communication", "violation", "crash")
 """Names of the reward terms, in the order of the last axis of ``reward_terms`` arrays."""
+INFO_REWARD_KEYS = tuple(f"reward_{t}" for t in TERMS)
+"""Flat info keys of the reward terms, ``infos[agent]["reward_position"]`` ... (same order as ``TERMS``)."""
 T_POSITION, T_VELOCITY, T_ATTITUDE, T_ACTION_CHANGE, T_COLLISION, T_COMMUNICATION, T_VIOLATION, T_CRASH = range(8)
 N_TERMS = len(TERMS)
 
@@ -58,7 +60,7 @@ COUNTS = ("collisions", "comm_losses", "violations")
 C_COLLISIONS, C_COMM_LOSSES, C_VIOLATIONS = range(3)
 
 CRASH_REASONS = (None, "non_finite", "tilt", "out_of_arena", "contact")
-"""Crash reason by code (0 = no crash)."""
+"""Crash reason by code, the name table of ``infos[agent]["crash_reason"]`` (an int; 0 = no crash)."""
 R_NONE, R_NON_FINITE, R_TILT, R_ARENA, R_CONTACT = range(5)
 
 STATE_BOUND = 1.0e5

@@ -50,10 +50,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .config import EnvConfig, make_config
-from .core import SwarmCore
+from .config import EnvConfig, config_keywords, make_config, unexpected_keywords
+from .core import SwarmCore, from_normalized
 from .observations import OBS_BOUND
-from .rewards import CRASH_REASONS, TERMS
+from .rewards import INFO_REWARD_KEYS
 
 
 def make_env_config(scenario: str = "paper", config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
@@ -61,11 +61,11 @@ def make_env_config(scenario: str = "paper", config: EnvConfig | None = None, **
     if config is None:
         return make_config(scenario, **overrides)
     if not isinstance(config, EnvConfig):
-        raise ValueError(f"config must be an EnvConfig (see make_config), got {type(config).__name__}")
-    try:
-        return dataclasses.replace(config, **overrides) if overrides else config
-    except TypeError as e:
-        raise ValueError(f"invalid configuration override: {e}") from e
+        raise TypeError(f"config must be an EnvConfig (see make_config), got {type(config).__name__}")
+    valid = set(config_keywords()) - {"n_quads"}
+    if set(overrides) - valid:
+        raise unexpected_keywords(set(overrides) - valid, valid)
+    return dataclasses.replace(config, **overrides) if overrides else config
 
 
 class SwarmBatch:
@@ -158,8 +158,6 @@ class QuadFormationVectorEnv(VectorEnv):
         n, a, d = core.n_quads, core.action_dim, core.obs_dim
         self._n, self._a = n, a
         self._agents = self.config.agents
-        self._mid = (core.action_high + core.action_low) / 2
-        self._half = (core.action_high - core.action_low) / 2
         self.single_action_space = spaces.Box(-1.0, 1.0, (n * a,), dtype=np.float32)
         self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n * d,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -202,12 +200,14 @@ class QuadFormationVectorEnv(VectorEnv):
             raise ValueError(f"actions must have shape {(m, self._n * self._a)} (num_envs x N x A), got {act.shape}")
         resetting = self._autoreset.copy()
         stepping = ~resetting
-        clipped = np.clip(act, -1.0, 1.0).reshape(m, self._n, self._a)
-        phys = self._mid + self._half * clipped
+        act3 = act.reshape(m, self._n, self._a)
+        norm_clipped = (np.abs(act3) > 1.0).any(-1)
+        phys = from_normalized(act3, self.batch.core.action_low, self.batch.core.action_high)
         if resetting.any():
             self.batch.freeze(resetting)
             phys[resetting] = self.batch.core.prev_actions[resetting]
         out = self.batch.step(phys)
+        out["clipped"] = out["clipped"] | norm_clipped  # as the single env's per-agent flag
         rewards = np.zeros(m)
         terminated = np.zeros(m, dtype=bool)
         truncated = np.zeros(m, dtype=bool)
@@ -232,15 +232,12 @@ class QuadFormationVectorEnv(VectorEnv):
         infos["agents"] = self._agent_infos(out if stepping.any() else None, stepping, rout, resetting)
         infos["_agents"] = np.ones(m, dtype=bool)
         if stepping.any():
-            team_terms = {}
-            for t, name in enumerate(TERMS):
+            for t, name in enumerate(INFO_REWARD_KEYS):
                 acc = 0.0
                 for i in range(self._n):
                     acc = acc + out["reward_terms"][:, i, t]
-                team_terms[name] = np.where(stepping, acc, 0.0)
-                team_terms[f"_{name}"] = stepping.copy()
-            infos["reward_terms"], infos["_reward_terms"] = team_terms, stepping.copy()
-            any_clip = ((clipped != act.reshape(clipped.shape)).any((-1, -2)) | out["clipped"].any(-1)) & stepping
+                infos[name], infos[f"_{name}"] = np.where(stepping, acc, 0.0), stepping.copy()
+            any_clip = out["clipped"].any(-1) & stepping
             infos["action_clipped"], infos["_action_clipped"] = any_clip, stepping.copy()
         self._autoreset = terminated | truncated
         return self._obs.copy(), rewards, terminated, truncated, infos
@@ -281,20 +278,13 @@ class QuadFormationVectorEnv(VectorEnv):
         infos: dict[str, Any] = {}
         for i, agent in enumerate(self._agents):
             d: dict[str, Any] = {}
-            terms = {}
-            for t, name in enumerate(TERMS):
-                terms[name] = fill(src["reward_terms"][:, i, t], None, np.float64) if step_out else zeros_m.copy()
-                terms[f"_{name}"] = present.copy()
-            d["reward_terms"] = terms
+            for t, name in enumerate(INFO_REWARD_KEYS):
+                d[name] = fill(src["reward_terms"][:, i, t], None, np.float64) if step_out else zeros_m.copy()
             d["applied_action"] = fill(src["applied"][:, i], None, np.float64) if step_out else np.zeros((m, 4))
             d["action_clipped"] = fill(src["clipped"][:, i], None, np.bool_) if step_out else np.zeros(m, bool)
             for c, key in enumerate(("collisions", "comm_losses", "violations")):
                 d[key] = fill(src["counts"][:, i, c], None, int) if step_out else np.zeros(m, dtype=int)
-            crash = np.full(m, None, dtype=object)
-            if step_out is not None:
-                for e in np.flatnonzero(step_mask & (src["crash_reason"][:, i] != 0)):
-                    crash[e] = CRASH_REASONS[int(src["crash_reason"][e, i])]
-            d["crash_reason"] = crash
+            d["crash_reason"] = fill(src["crash_reason"][:, i], None, int) if step_out else np.zeros(m, dtype=int)
             d["time_s"] = fill(time_s["s"], time_s["r"], np.float64)
             for key in ("ref_position", "path_position", "attitude_ref"):
                 d[key] = fill(None if step_out is None else step_out[key][:, i],

@@ -40,7 +40,8 @@ def cfg_h(core):
     return core.config.preview_steps
 
 
-@pytest.mark.parametrize("scenario, overrides", [("paper", {}), ("v", {"n_quads": 4, "d_com_m": 6.0}),
+@pytest.mark.parametrize("scenario, overrides", [("paper", {}), ("v", {"n_quads": 4, "d_com_m": 6.0,
+                                                                                "allow_disconnected_start": True}),
                                                  ("tracking", {"preview_steps": 5})])
 def test_kernel_matches_reference_functions(scenario, overrides):
     core = SwarmCore(make_config(scenario, **overrides), 1)
@@ -196,6 +197,6 @@ def test_invalid_construction():
         SwarmCore(make_config(), 0)
     import dataclasses
 
-    with pytest.raises(ValueError, match="params"):
+    with pytest.raises(TypeError, match="params must be a QuadParams, got str"):
         SwarmCore(dataclasses.replace(make_config(), params="heavy"), 1)
     assert XDOT == 1

@@ -12,6 +12,7 @@ import pytest
 
 import quad_formation_env as qf  # noqa: F401  (registers the ids)
 from quad_formation_env.gym_envs import QuadFormationTeamEnv
+from quad_formation_env.rewards import INFO_REWARD_KEYS
 
 IDS = ["QuadFormation-v0", "QuadTracking-v0"]
 
@@ -64,7 +65,8 @@ def test_spaces_and_scaling():
     a = np.tile([hover / 30 - 1, 0, 0, 0], 5).astype(np.float32)
     _, reward, term, trunc, info = env.step(a)
     np.testing.assert_allclose(info["agents"]["quad_0"]["applied_action"], [hover, 0, 0, 0], rtol=1e-6)
-    assert reward == pytest.approx(sum(sum(i["reward_terms"].values()) for i in info["agents"].values()))
+    assert reward == pytest.approx(sum(i[k] for i in info["agents"].values() for k in INFO_REWARD_KEYS))
+    assert reward == pytest.approx(sum(info[k] for k in INFO_REWARD_KEYS))
     assert not info["action_clipped"]
     _, _, _, _, info = env.step(np.full(20, 3.0))
     assert info["action_clipped"]
@@ -72,6 +74,9 @@ def test_spaces_and_scaling():
         env.step(np.zeros(19))
     bad = np.zeros(20)
     bad[5] = np.nan
+    with pytest.raises(ValueError, match="quad_1"):
+        env.step(bad)
+    bad[5] = np.inf  # an inf is not clipped to 1: it is an error as in the parallel env
     with pytest.raises(ValueError, match="quad_1"):
         env.step(bad)
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import quad_formation_env as qf
-from quad_formation_env.rewards import TERMS
+from quad_formation_env.rewards import CRASH_REASONS, INFO_REWARD_KEYS
 from quad_formation_env.state import PHI, XDOT
 
-INFO_KEYS = {"reward_terms", "applied_action", "action_clipped", "collisions", "comm_losses", "violations",
+INFO_KEYS = {*INFO_REWARD_KEYS, "applied_action", "action_clipped", "collisions", "comm_losses", "violations",
              "crash_reason", "time_s", "ref_position", "path_position", "attitude_ref"}
 
 
@@ -57,8 +57,9 @@ def test_infos_have_the_documented_keys(env):
     _, rewards, _, _, infos = env.step(hover(env))
     for a, info in infos.items():
         assert set(info) == INFO_KEYS
-        assert set(info["reward_terms"]) == set(TERMS)
-        assert sum(info["reward_terms"].values()) == pytest.approx(rewards[a])
+        assert sum(info[k] for k in INFO_REWARD_KEYS) == pytest.approx(rewards[a])
+        for v in info.values():  # numeric leaves only: every RL library's info reader takes them
+            assert np.asarray(v).dtype.kind in "biuf", v
 
 
 def test_nan_action_raises_naming_agent_and_component(env):
@@ -124,7 +125,7 @@ def test_unknown_agent_and_missing_agent(env):
 def test_action_for_a_done_agent_is_ignored(env):
     env._core.states[0, 1, PHI] = 2.0  # tilted beyond pi/2: crashes on the next step
     _, _, terms, _, infos = env.step(hover(env))
-    assert terms["quad_1"] and infos["quad_1"]["crash_reason"] == "tilt"
+    assert terms["quad_1"] and CRASH_REASONS[infos["quad_1"]["crash_reason"]] == "tilt"
     assert "quad_1" not in env.agents
     frozen = env.physical_state[1].copy()
     acts = hover(env)
@@ -156,7 +157,7 @@ def test_physics_blow_up_terminates_that_agent_with_finite_outputs():
     acts["quad_4"] = np.array([20.0, 50.0, 50.0, 0.0])
     obs, rewards, terms, truncs, infos = env.step(acts)
     assert terms["quad_4"] and not truncs["quad_4"]
-    assert infos["quad_4"]["crash_reason"] == "non_finite"
+    assert CRASH_REASONS[infos["quad_4"]["crash_reason"]] == "non_finite"
     for a in obs:
         assert env.observation_space(a).contains(obs[a]) and np.all(np.isfinite(obs[a]))
         assert np.isfinite(rewards[a])
@@ -164,7 +165,7 @@ def test_physics_blow_up_terminates_that_agent_with_finite_outputs():
     # injected non-finite state too
     env._core.states[0, 3, XDOT] = np.inf
     obs, rewards, terms, _, infos = env.step(hover(env))
-    assert terms["quad_3"] and infos["quad_3"]["crash_reason"] == "non_finite"
+    assert terms["quad_3"] and CRASH_REASONS[infos["quad_3"]["crash_reason"]] == "non_finite"
     assert np.isfinite(rewards["quad_3"]) and env.observation_space("quad_3").contains(obs["quad_3"])
     assert env.state_space.contains(env.state())
 
@@ -181,20 +182,50 @@ def test_crash_is_terminated_and_time_limit_is_truncated_only():
     for _ in range(3):  # phiddot = l U2 / Ixx = 9.6 rad/s^2: beyond pi/2 within 0.75 s
         _, _, terms, truncs, infos = env.step(acts)
     assert all(terms.values()) and not any(truncs.values())
-    assert {i["crash_reason"] for i in infos.values()} == {"tilt"}
+    assert {CRASH_REASONS[i["crash_reason"]] for i in infos.values()} == {"tilt"}
 
 
 @pytest.mark.parametrize("overrides", [
-    {"params": "heavy"},
     {"d_safe_m": 50.0},
     {"d_safe_m": 60.0, "d_com_m": 50.0},
     {"max_cycles": 0},
     {"render_mode": "ascii_art"},
-    {"no_such_field": 1},
 ])
 def test_invalid_configuration_raises_at_construction(overrides):
     with pytest.raises(ValueError):
         qf.parallel_env(**overrides)
+
+
+@pytest.mark.parametrize("overrides, match", [
+    ({"params": "heavy"}, "params must be a QuadParams, got str"),
+    ({"no_such_field": 1}, "unexpected keyword argument 'no_such_field'; valid: .*duration_s"),
+    ({"max_cycles": 2.5}, "max_cycles must be an int, got float"),
+    ({"normalized_actions": "yes"}, "normalized_actions must be a bool"),
+])
+def test_wrong_types_and_unknown_keywords_raise_type_error(overrides, match):
+    with pytest.raises(TypeError, match=match):
+        qf.parallel_env(**overrides)
+
+
+def test_normalized_actions_equal_the_physical_map():
+    """``normalized_actions=True``: Box(-1, 1) spaces, a_phys = mid + half * clip(a), clipping reported."""
+    phys, norm = qf.parallel_env(duration_s=2.0), qf.parallel_env(duration_s=2.0, normalized_actions=True)
+    space = norm.action_space("quad_0")
+    assert np.all(space.low == -1) and np.all(space.high == 1)
+    low, high = phys.action_space("quad_0").low.astype(float), phys.action_space("quad_0").high.astype(float)
+    phys.reset(seed=3)
+    norm.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        a = {ag: rng.uniform(-1.2, 1.2, 4) for ag in norm.agents}
+        want = {ag: (high + low) / 2 + (high - low) / 2 * np.clip(x, -1, 1) for ag, x in a.items()}
+        o1, r1, _, _, i1 = phys.step(want)
+        o2, r2, _, _, i2 = norm.step(a)
+        assert all(np.array_equal(o1[ag], o2[ag]) for ag in o1) and r1 == r2
+        assert all(i2[ag]["action_clipped"] == bool(np.any(np.abs(a[ag]) > 1)) for ag in a)
+    norm.reset(seed=3)
+    with pytest.raises(ValueError, match="quad_0.*non-finite"):
+        norm.step({ag: np.array([np.inf, 0, 0, 0]) if ag == "quad_0" else np.zeros(4) for ag in norm.agents})
 
 
 def test_invalid_configuration_values_raise_value_error():

@@ -96,7 +96,6 @@ def test_attitude_reference_tilts_towards_the_acceleration():
         ({"d_safe_m": -1.0}, "d_safe_m"),
         ({"physics_hz": 10.0, "control_hz": 4.0}, "multiple"),
         ({"action_mode": "joystick"}, "action_mode"),
-        ({"wingspan": 3}, "unknown configuration"),
     ],
 )
 def test_invalid_configuration_raises(overrides, match):

@@ -132,7 +132,7 @@ def test_errors_and_spaces():
         vec.step(bad)
     with pytest.raises(ValueError, match="render"):
         QuadFormationVectorEnv(2, render_mode="rgb_array")
-    with pytest.raises(ValueError, match="unknown configuration"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'not_a_field'; valid: .*duration_s"):
         QuadFormationVectorEnv(2, not_a_field=1)
     obs, *_ = vec.step(np.zeros((2, 20)))
     assert vec.observation_space.contains(obs)
