@@ -7,23 +7,27 @@ Public API::
     aec = qf.env(scenario="paper")                # PettingZoo AEC (parallel_to_aec + OrderEnforcingWrapper)
     gymnasium.make("QuadFormation-v0")            # one agent controls the whole team
     gymnasium.make("QuadTracking-v0")             # one quad tracking the paper's helix
+    gymnasium.make("quad_formation_env:QuadFormation-v0")   # the same, without importing the package first
 
 Importing the package registers the Gymnasium ids; it does not import matplotlib,
-torch or stable-baselines3.
+torch or stable-baselines3. ``infos[agent]`` holds numbers only: the reward terms under
+``INFO_REWARD_KEYS`` (``reward_position`` ...), ``crash_reason`` as an int code whose name is
+``CRASH_REASONS[code]``. ``python -m quad_formation_env layout`` prints the observation layout.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from .config import SCENARIOS, EnvConfig, PublicConfig, RewardWeights, make_config
+from .config import ANY_N_SCENARIOS, SCENARIOS, EnvConfig, PublicConfig, RewardWeights, make_config
 from .parallel_env import QuadFormationParallelEnv
 from .params import Disturbance, Limits, PlantEffects, QuadParams
+from .rewards import CRASH_REASONS, INFO_REWARD_KEYS
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "SCENARIOS", "Disturbance", "EnvConfig", "Limits", "PlantEffects", "PublicConfig", "QuadFormationParallelEnv",
+    "ANY_N_SCENARIOS", "CRASH_REASONS", "INFO_REWARD_KEYS", "SCENARIOS", "Disturbance", "EnvConfig", "Limits", "PlantEffects", "PublicConfig", "QuadFormationParallelEnv",
     "QuadParams", "RewardWeights", "env", "make_config", "parallel_env", "raw_env",
 ]
 
@@ -31,7 +35,8 @@ __all__ = [
 def parallel_env(scenario: str = "paper", render_mode: str | None = None, **overrides: Any) -> QuadFormationParallelEnv:
     """The PettingZoo ``ParallelEnv`` for a preset and ``EnvConfig`` overrides (see ``make_config``).
 
-    ``max_cycles=K`` sets the episode to K control steps."""
+    ``max_cycles=K`` sets the episode to K control steps; ``normalized_actions=True`` gives every
+    agent a ``Box(-1, 1)`` action space (as the Gymnasium ids). Unknown keywords raise ``TypeError``."""
     return QuadFormationParallelEnv(scenario, render_mode=render_mode, **overrides)
 
 
