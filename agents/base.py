@@ -74,8 +74,14 @@ class PolicyBase:
 POLICIES: dict[str, str] = {
     "pid": "agents.pid:CascadedPID",
     "pid_translational": "agents.pid:TranslationalPID",
+    "pid_fast": "agents.pid:FastCascadedPID",
+    "pid_rate_limited": "agents.pid:RateLimitedPID",
     "mpc": "agents.mpc:ConventionalMPC",
+    "mpc_fast": "agents.mpc:HierarchicalMPC",
+    "mpc_paper": "agents.mpc:PaperMPC",
     "rnn_mpc": "agents.rnn_mpc:RNNMPC",
+    "rnn_mpc_fast": "agents.rnn_mpc:HierarchicalRNNMPC",
+    "rnn_mpc_paper": "agents.rnn_mpc:PaperRNNMPC",
     "ppo": "agents.rl:RLPolicy",
 }
 """Policy names the harness and the CLI accept -> ``module:Class``."""

@@ -7,7 +7,8 @@ subsystem states ``x_m(k+j)`` (j = 1..H_p) and outputs ``y_p = C x_m + comp`` (f
 compensation, eq. 10)::
 
     J  = sum_j ||y_p(k+j) - r(k+j)||^2_Q + rho sum_{j<H_u} ||du(k+j) / s_du||^2_R     (11a, 12a)
-         [+ sum_j ||rates_m(k+j) - r_rate(k+j)||^2_Qv]      (optional rate term, default off)
+         [+ sum_j ||rates_m(k+j) - r_rate(k+j)||^2_Qv]      (optional velocity / rate term)
+         [+ sum_a [e_a, e_va](k+H_p) P_a [e_a, e_va](k+H_p)^T]   (optional terminal cost, 33e relaxed)
     Jb = J + mu     sum_j     S-penalty of the state limits on x(k+j)                (13, 15)
            + lambda sum_{j<H_u} S-penalty of the input limits on u(k+j)
            + alpha  sum_{j<H_u} S-penalty of the input-move limits on du(k+j)
@@ -46,15 +47,11 @@ projection); it decides feasibility.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from quad_formation_env import dynamics
-from quad_formation_env.config import PublicConfig
-
-from . import de
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -69,18 +66,22 @@ W_R = 21
 """w[21:24]: diagonal of R."""
 W_SCALE = 24
 """w[24:27]: input-move normalization s_du (R applies to du / s_du)."""
-N_W = 27
+W_TERM = 27
+"""w[27:36]: terminal cost per output axis a, ``(P11, P12, P22)`` of ``[e_a, e_va] P [e_a, e_va]^T`` on the
+error of the last predicted state (position or angle and its rate) to the reference; zeros = none."""
+N_W = 36
 
 
 def settings_vector(
     horizon: int, control_horizon: int, q, r, du_scale, q_rate, rho: float, mu: float, lam: float, alpha: float,
     s_penalty: float, sigma: float, d_safe_m: float, d_com_m: float, tilt_sin: float, wrap_yaw: bool,
-    has_state_limits: bool = True, has_move_limits: bool = True, tilt_lag: int = 0,
+    has_state_limits: bool = True, has_move_limits: bool = True, tilt_lag: int = 0, terminal=None,
 ) -> np.ndarray:
     """``(N_W,)`` float64 settings for the kernels; ``tilt_sin > 1`` disables the tilt bound.
 
     ``has_state_limits`` / ``has_move_limits`` False skip those checks (all limits infinite);
-    ``tilt_lag`` 0 / 1 / 2: none / one-period delay / trapezoid (:func:`period_input`)."""
+    ``tilt_lag`` 0 / 1 / 2: none / one-period delay / trapezoid (:func:`period_input`);
+    ``terminal (3, 3)``: per axis ``(P11, P12, P22)`` of the terminal cost (None: none)."""
     w = np.zeros(N_W)
     w[[W_HP, W_HU, W_RHO, W_MU, W_LAM, W_ALPHA, W_S, W_SIGMA, W_DSAFE, W_DCOM, W_TILT, W_WRAP, W_XLIM, W_DULIM,
        W_LAG]] = [horizon, control_horizon, rho, mu, lam, alpha, s_penalty, sigma, d_safe_m, d_com_m, tilt_sin,
@@ -89,6 +90,8 @@ def settings_vector(
     w[W_Q + 1:W_Q + 6:2] = q_rate
     w[W_R:W_R + 3] = r
     w[W_SCALE:W_SCALE + 3] = du_scale
+    if terminal is not None:
+        w[W_TERM:W_TERM + 9] = np.asarray(terminal, dtype=float).reshape(9)
     return w
 
 
@@ -115,6 +118,10 @@ def candidate_cost(kind, cand, u_prev, ref, comp, pred, nb_pos, coll, comm, w, x
     hu = int(w[W_HU])
     check_x = w[W_XLIM] != 0.0
     check_v = w[W_Q + 1] != 0.0 or w[W_Q + 3] != 0.0 or w[W_Q + 5] != 0.0
+    has_term = False
+    for t in range(9):
+        if w[W_TERM + t] != 0.0:
+            has_term = True
     d_safe2 = w[W_DSAFE] * w[W_DSAFE]
     d_com2 = w[W_DCOM] * w[W_DCOM]
     track = 0.0
@@ -134,6 +141,12 @@ def candidate_cost(kind, cand, u_prev, ref, comp, pred, nb_pos, coll, comm, w, x
             for s in range(1, 6, 2):
                 ev = pred[j, s] - ref[j, s]
                 track += w[W_Q + s] * ev * ev
+        if j == hp - 1 and has_term:
+            for a in range(3):
+                ea = e0 if a == 0 else (e1 if a == 1 else e2)
+                ev = pred[j, 2 * a + 1] - ref[j, 2 * a + 1]
+                track += w[W_TERM + 3 * a] * ea * ea + 2.0 * w[W_TERM + 3 * a + 1] * ea * ev \
+                    + w[W_TERM + 3 * a + 2] * ev * ev
         if check_x:
             pen_x += _sq_violation(y0, xlim[0, 0], xlim[1, 0]) + _sq_violation(y1, xlim[0, 2], xlim[1, 2])
             pen_x += _sq_violation(y2, xlim[0, 4], xlim[1, 4])
@@ -296,10 +309,11 @@ class SubsystemCost:
     predictor offering ``compiled_params`` it uses :func:`fused_cost`; otherwise it calls
     ``predictor.predict`` once per generation on the whole ``(P * NP)`` batch and scores with
     :func:`prediction_cost`. ``last_penalty`` keeps the penalty part of the latest evaluation.
+    ``period_s``: the subsystem's MPC period (each input held that long; default the predictor's ``dt_s``).
     """
 
     def __init__(self, kind, subsystem, predictor, x0, lag, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim,
-                 dulim, agents, fused: bool) -> None:
+                 dulim, agents, fused: bool, period_s: float | None = None) -> None:
         c = np.ascontiguousarray
         self.kind, self.subsystem, self.predictor = kind, subsystem, predictor
         self.x0, self.lag, self.u_prev, self.ref, self.comp = c(x0), c(lag), c(u_prev), c(ref), c(comp)
@@ -308,10 +322,11 @@ class SubsystemCost:
         self.agents = np.asarray(agents)
         self.hp = int(w[W_HP])
         self.fused = fused and hasattr(predictor, "compiled_params")
+        self.period_s = period_s
         if self.fused:
             self.params = np.ascontiguousarray(predictor.compiled_params, dtype=np.float64)
             self.n_sub = int(predictor.n_substeps)
-            self.h = float(predictor.dt_s) / self.n_sub
+            self.h = float(predictor.dt_s if period_s is None else period_s) / self.n_sub
         self._x0_rep = None
         self.last_penalty = np.zeros(0)
 
@@ -320,7 +335,8 @@ class SubsystemCost:
         rows = np.atleast_1d(np.asarray(rows))
         return SubsystemCost(self.kind, self.subsystem, self.predictor, self.x0[rows], self.lag[rows],
                              self.u_prev[rows], self.ref[rows], self.comp[rows], self.nb_pos[rows], self.coll[rows],
-                             self.comm[rows], self.w, self.xlim, self.ulim, self.dulim, self.agents[rows], self.fused)
+                             self.comm[rows], self.w, self.xlim, self.ulim, self.dulim, self.agents[rows], self.fused,
+                             self.period_s)
 
     def __call__(self, pop: np.ndarray) -> np.ndarray:
         n_prob, n_pop, _ = pop.shape
@@ -344,157 +360,3 @@ class SubsystemCost:
                             self.comm, self.w, self.xlim, self.ulim, self.dulim, out, pen)
         self.last_penalty = pen
         return out
-
-
-# ---------------------------------------------------------------- settings
-
-FALLBACKS = ("hover", "previous", "best")
-TILT_LAGS = ("none", "delay", "trapezoid")
-
-
-@dataclass(frozen=True)
-class MPCConfig:
-    """Settings of the hierarchical MPC (``agents.mpc``).
-
-    Defaults are the paper's Table 3 and section 7.2 (NP = NC = 50, Q = R = I, rho = 0.5,
-    mu = lambda = alpha = 1, S = sigma = 1e5, H_p = 3, H_u = 2, E = I, psi_r from the public
-    config) except the documented deviations ``tilt_lag``, ``q_velocity``, ``q_rate``, the move
-    units ``du_scale_*`` and ``max_tilt_rad`` (see the ``agents.mpc`` docstring for why).
-    """
-
-    pop_size: int = 50
-    """NP, DE individuals per agent problem (Table 3)."""
-    generations: int = 50
-    """NC, DE generations per solve (Table 3)."""
-    strategy: str = "adaptive"
-    """DE variant: "adaptive" (ZEPDE-style, the paper's; F and CR are adapted, Table 3 gives none)
-    or "rand1bin" with ``de_f``, ``de_cr``."""
-    de_f: float = 0.5
-    """F of "rand1bin"."""
-    de_cr: float = 0.9
-    """CR of "rand1bin"."""
-    horizon: int = 3
-    """H_p, prediction horizon in control periods (section 7.2)."""
-    control_horizon: int = 2
-    """H_u, inputs optimized; the last is held to H_p (section 7.2)."""
-    q_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of Q^zeta on the position error [1/m^2] (Table 3: I)."""
-    r_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of R^zeta on the moves of [U1, u_x, u_y] (Table 3: I)."""
-    q_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of Q^eta on the attitude error [1/rad^2] (Table 3: I)."""
-    r_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of R^eta on the moves of [U2, U3, U4] (Table 3: I)."""
-    q_velocity: tuple[float, float, float] = (0.3, 0.3, 0.3)
-    """Weights [s^2/m^2] on the predicted velocity error to the reference velocity (finite differences
-    of the position references). Not in the paper (deviation: without it the 4 Hz hierarchy
-    oscillates under the section 7.2 noise; 0 = Table 3's cost)."""
-    q_rate: tuple[float, float, float] = (0.02, 0.02, 0.02)
-    """Weights [s^2/rad^2] on the predicted Euler-angle rates (reference 0). Not in the paper
-    (deviation: damps the attitude loop, -10 % IAE and -25 % rate violations; 0 = off)."""
-    du_scale_translational: tuple[float, float, float] | None = None
-    """Units the R^zeta norm measures moves in: R applies to du / du_scale. None (default):
-    :func:`move_scale` (U1 moves by the altitude change they cause over one period, tilt moves
-    relative to the tilt range); (1, 1, 1): raw physical units, which Table 3 leaves implicit."""
-    du_scale_rotational: tuple[float, float, float] | None = None
-    """Same for [U2, U3, U4]: None = by the angle change over one period [rad]; (1, 1, 1) = N m."""
-    tilt_lag: str = "delay"
-    """Translational model of the rotational loop's lag: the tilt (u_x, u_y) planned for step
-    k + j is reached at k + j + 1. "delay": each period sees the tilt at its start (period 0 the
-    measured one); "trapezoid": the mean of the tilts at its start and end; "none": the paper's
-    literal model (the tilt acts at once), with which the 4 Hz hierarchy oscillates."""
-    rho: float = 0.5
-    """Input-move penalty factor rho (Table 3)."""
-    mu: float = 1.0
-    """Weight of the state-limit penalties (Table 3)."""
-    lam: float = 1.0
-    """lambda, weight of the input-limit penalties (Table 3)."""
-    alpha: float = 1.0
-    """Weight of the input-move-limit penalties (Table 3)."""
-    s_penalty: float = 1.0e5
-    """s_i of S(a), eq. (14), where a constraint is violated."""
-    sigma: float = 1.0e5
-    """Weight of the collision/communication term L(k), eq. (16)."""
-    compensation_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of E in eq. (10) for the positions (paper: I)."""
-    compensation_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of E in eq. (10) for the angles (paper: I)."""
-    psi_ref_rad: float | None = None
-    """Reference yaw psi_r; None: the public config's (pi/6 in the paper)."""
-    max_tilt_rad: float = 0.6
-    """Largest tilt the translational MPC may command: |(u_x, u_y)| <= sin(max_tilt). Not in the
-    paper (Table 2 only bounds |phi|, |theta| by pi/2); a margin below the crash tilt."""
-    du_max_translational: tuple[float, float, float] | None = None
-    """Input-move limits (11d) on [U1, u_x, u_y] per period; None: unconstrained (the paper gives none)."""
-    du_max_rotational: tuple[float, float, float] | None = None
-    """Input-move limits (12d) on [U2, U3, U4] per period; None: unconstrained."""
-    rate_limit_radps: float | None = None
-    """Bound on the predicted Euler-angle rates in the rotational MPC; None: Table 2's (1 rad/s)."""
-    n_substeps: int = 1
-    """RK4 steps per control period of the nominal predictor (see ``NominalPredictor``)."""
-    warm_start: bool = True
-    """Seed the DE with the shifted previous solution (eq. 35) and the held applied input."""
-    fallback: str = "hover"
-    """What to apply when no candidate satisfies the constraints: "hover", "previous" or "best"."""
-    feasibility_tol: float = 1.0e-3
-    """Constraint violation (in the constraint's units) still counted as feasible."""
-    fused: bool = True
-    """Evaluate the nominal model inside the compiled cost kernel (same result, faster)."""
-
-    def __post_init__(self) -> None:
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"MPCConfig.horizon must be a positive integer, got {self.horizon}")
-        if int(self.control_horizon) != self.control_horizon or not 1 <= self.control_horizon <= self.horizon:
-            raise ValueError(f"MPCConfig.control_horizon must be in [1, horizon={self.horizon}], "
-                             f"got {self.control_horizon}")
-        if self.tilt_lag not in TILT_LAGS:
-            raise ValueError(f"MPCConfig.tilt_lag must be one of {TILT_LAGS}, got {self.tilt_lag!r}")
-        if self.fallback not in FALLBACKS:
-            raise ValueError(f"MPCConfig.fallback must be one of {FALLBACKS}, got {self.fallback!r}")
-        if not 0 < self.max_tilt_rad < math.pi / 2:
-            raise ValueError(f"MPCConfig.max_tilt_rad must be in (0, pi/2), got {self.max_tilt_rad}")
-        for name in ("rho", "mu", "lam", "alpha", "s_penalty", "sigma", "feasibility_tol"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"MPCConfig.{name} must be finite and >= 0, got {v}")
-        for name in ("du_scale_translational", "du_scale_rotational"):
-            v = getattr(self, name)
-            if v is not None and (len(v) != 3 or not all(math.isfinite(x) and x > 0 for x in v)):
-                raise ValueError(f"MPCConfig.{name} must be None or three finite values > 0, got {v}")
-        self.de_config()  # validates pop_size, generations, strategy, F, CR
-
-    def de_config(self) -> de.DEConfig:
-        return de.DEConfig(pop_size=self.pop_size, generations=self.generations, strategy=self.strategy,
-                           f=self.de_f, cr=self.de_cr)
-
-
-def move_scale(config: PublicConfig, max_tilt_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Default units of the input moves in the R-norm: ``(3,)`` translational and rotational scales.
-
-    Table 3's ``R = I`` does not say in which units; the physical ones (N next to a unitless
-    tilt next to N m) make the rotational MPC unable to move (a 10 N m move costs as much as a
-    3 rad attitude error). We measure ``U1`` and the torques by the output change they cause
-    over one control period ``T`` from rest (ZOH, nominal model): ``U1``: ``2 m / T^2`` [N per m];
-    ``U2, U3``: ``2 I / (l T^2)`` [N m per rad]; ``U4``: ``2 Izz / T^2``; so ``R = I`` weighs such a
-    move like a tracking error of the same size. The tilt inputs ``u_x, u_y`` are measured
-    relative to their range ``sin(max_tilt)`` (their one-period output effect, ``g T^2 / 2``
-    per unit, would make tilt moves nearly free and the attitude reference jumpy; tuned).
-    """
-    p, t2 = config.params, config.control_dt_s ** 2
-    tilt = math.sin(max_tilt_rad)
-    trans = np.array([2 * p.mass_kg / t2, tilt, tilt])
-    rot = np.array([2 * p.ixx / (p.arm_m * t2), 2 * p.iyy / (p.arm_m * t2), 2 * p.izz / t2])
-    return trans, rot
-
-
-def measured_tilt(attitude: np.ndarray) -> np.ndarray:
-    """``(n, 2)`` intermediate inputs ``(u_x, u_y)`` of eq. (1) for attitudes ``(n, 3)`` [rad]."""
-    cphi, sphi = np.cos(attitude[:, 0]), np.sin(attitude[:, 0])
-    sth = np.sin(attitude[:, 1])
-    cpsi, spsi = np.cos(attitude[:, 2]), np.sin(attitude[:, 2])
-    return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi], axis=1)
-
-
-def limits_pair(low, high) -> np.ndarray:
-    """``(2, n)`` C array of lower and upper limits."""
-    return np.ascontiguousarray(np.stack([np.asarray(low, float), np.asarray(high, float)]))

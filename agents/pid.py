@@ -174,14 +174,20 @@ CONTROL_DT_S = 0.25
 
 TUNED_POSITION = PositionGains()
 TUNED_ATTITUDE = AttitudePIDGains()
-TUNED_TRANSLATIONAL = PositionGains(kp=(0.7, 0.7, 0.7), kd=(3.0, 3.0, 3.0), ki=(0.1, 0.1, 0.2), max_tilt_rad=0.6)
+TUNED_TRANSLATIONAL = PositionGains(kp=(1.5, 1.5, 1.5), kd=(3.0, 3.0, 3.0), ki=(0.2, 0.2, 0.4), max_tilt_rad=0.6)
 DATAGEN_POSITION = PositionGains(kp=(0.6, 0.6, 0.6), kd=(1.6, 1.6, 1.6), ki=(0.1, 0.1, 0.2), max_tilt_rad=0.4)
 DATAGEN_ATTITUDE = AttitudePIDGains.from_pole(0.3, CONTROL_DT_S, yaw_pole=0.3, max_rate_radps=0.7)
+
+FAST_POSITION = PositionGains(kp=(1.5, 1.5, 1.5), kd=(3.0, 3.0, 3.0), ki=(0.2, 0.2, 0.4), max_tilt_rad=0.6)
+FAST_ATTITUDE = AttitudePIDGains.from_pole(0.5, 0.05, yaw_pole=0.6)
+FAST_RATE_LIMITED_ATTITUDE = dataclasses.replace(FAST_ATTITUDE, max_rate_radps=1.0)
 
 GAIN_SETS: dict[str, GainSet] = {
     "tuned": GainSet(TUNED_POSITION, TUNED_ATTITUDE),
     "tuned_translational": GainSet(TUNED_TRANSLATIONAL, TUNED_ATTITUDE),
     "datagen": GainSet(DATAGEN_POSITION, DATAGEN_ATTITUDE),
+    "fast": GainSet(FAST_POSITION, FAST_ATTITUDE),
+    "fast_rate_limited": GainSet(FAST_POSITION, FAST_RATE_LIMITED_ATTITUDE),
 }
 """Named tunings (see the module docstring)."""
 
@@ -224,9 +230,11 @@ def position_pid(
     integral: np.ndarray,
     gains: PositionGains,
     config: PublicConfig,
+    dt_s: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Outer loop for ``n`` quads: ``state (n, 12)``, references ``(n, 3)`` [m, m/s, m/s^2],
-    ``integral (n, 3)`` [m/s^2]. Returns ``u_trans (n, 3) = [U1, u_x, u_y]`` and the new integral."""
+    ``integral (n, 3)`` [m/s^2], loop period ``dt_s`` (default the control period). Returns
+    ``u_trans (n, 3) = [U1, u_x, u_y]`` and the new integral."""
     e = ref_position - state[:, POSITION]
     ev = ref_velocity - state[:, VELOCITY]
     raw = ref_acceleration + np.asarray(gains.kp) * e + np.asarray(gains.kd) * ev + integral
@@ -234,7 +242,7 @@ def position_pid(
     u_trans, achieved = thrust_command(raw, p.mass_kg, p.gravity_mps2, config.limits.u1_n[1], gains)
     excess = raw - achieved
     windup = (np.abs(excess) > 1e-9) & (np.sign(excess) == np.sign(e))
-    new_integral = _integrate(integral, np.asarray(gains.ki) * e, config.control_dt_s, windup,
+    new_integral = _integrate(integral, np.asarray(gains.ki) * e, dt_s or config.control_dt_s, windup,
                               np.asarray(gains.integral_limit_mps2))
     return u_trans, new_integral
 
@@ -246,7 +254,7 @@ def attitude_pid(
     ``integral (n, 3)`` [rad/s^2]. Returns torques ``[U2, U3, U4] (n, 3)`` (Table 2) and the new
     integral."""
     kp = np.asarray(gains.kp)
-    pd = AttitudeGains(kp=gains.kp, kd=gains.kd)
+    pd = AttitudeGains(kp=gains.kp, kd=gains.kd, max_rate_radps=None)  # the clamp is applied here
     angle = state[:, ATTITUDE]
     e = attitude_cmd_rad - angle
     e[:, 2] = (e[:, 2] + math.pi) % (2 * math.pi) - math.pi
@@ -259,7 +267,7 @@ def attitude_pid(
     low, high = lim.u_low[1:], lim.u_high[1:]
     windup = ((torques >= high) & (e > 0)) | ((torques <= low) & (e < 0))
     new_integral = _integrate(integral, np.asarray(gains.ki) * e, config.control_dt_s, windup,
-                              np.asarray(gains.integral_limit_radps2))
+                              np.asarray(gains.integral_limit_radps2))  # at the env's (attitude loop's) rate
     return torques, new_integral
 
 
@@ -296,10 +304,21 @@ class _PIDBase(PolicyBase):
         """The action mode this controller speaks."""
         return {"action_mode": cls.action_mode}
 
+    outer_hz: float | None = None
+    """Rate of the position loop; None: every control step."""
+
     def reset(self, seed: int | None = None) -> None:
         """Clear the integrators (the PID draws no random numbers)."""
         super().reset(seed)
         n = self.config.n_quads
+        ratio = 1.0 if self.outer_hz is None else self.config.control_hz / self.outer_hz
+        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"{type(self).__name__}: the control rate {self.config.control_hz:g} Hz must be a "
+                             f"multiple of the position loop's {self.outer_hz:g} Hz (see env_overrides)")
+        self.outer_every = int(round(ratio))
+        self.outer_dt_s = self.outer_every * self.config.control_dt_s
+        self.step_in_period = np.zeros(n, dtype=int)
+        self.u_trans = np.tile([self.config.params.hover_thrust_n, 0.0, 0.0], (n, 1))
         self.position_integral = np.zeros((n, 3))
         """(N, 3) outer-loop integral terms [m/s^2]."""
         self.attitude_integral = np.zeros((n, 3))
@@ -316,10 +335,16 @@ class _PIDBase(PolicyBase):
             raise ValueError(f"observations have {obs.shape[1]} entries, the layout expects {self.layout.size}")
         idx = np.array([self._agent_index[a] for a in live], dtype=int)
         part = self._part
-        u_trans, self.position_integral[idx] = position_pid(
-            part(obs, "state"), part(obs, "ref_position"), part(obs, "ref_velocity"), part(obs, "ref_acceleration"),
-            self.position_integral[idx], self.position_gains, self.config,
-        )
+        due = self.step_in_period[idx] == 0
+        if due.any():
+            r = np.flatnonzero(due)
+            self.u_trans[idx[r]], self.position_integral[idx[r]] = position_pid(
+                part(obs, "state")[r], part(obs, "ref_position")[r], part(obs, "ref_velocity")[r],
+                part(obs, "ref_acceleration")[r], self.position_integral[idx[r]], self.position_gains, self.config,
+                dt_s=self.outer_dt_s,
+            )
+        self.step_in_period[idx] = (self.step_in_period[idx] + 1) % self.outer_every
+        u_trans = self.u_trans[idx].copy()
         self.diagnostics["u_translational"] = u_trans
         return obs, u_trans, live, idx
 
@@ -379,3 +404,33 @@ class TranslationalPID(_PIDBase):
         """``{agent: float32 [U1, u_x, u_y]}`` for every agent in ``observations``."""
         _, u_trans, live, _ = self._outer(observations)
         return self._pack(live, u_trans, self._low, self._high)
+
+
+FAST_HZ = 20.0
+"""Attitude-loop rate of ``FastCascadedPID`` / ``RateLimitedPID`` (the rotational DE-MPC's default rate)."""
+
+
+class FastCascadedPID(CascadedPID):
+    """``CascadedPID`` with the position loop at 4 Hz and the attitude PID at ``FAST_HZ`` (20 Hz).
+
+    The counterpart of the "fast" MPC hierarchy (translational DE-MPC at 4 Hz over a 20 Hz
+    rotational DE-MPC): the env runs at 20 Hz (``env_overrides``), the thrust vector is computed
+    every 5th step and held, the attitude PID (gain set ``"fast"``) acts every step.
+    """
+
+    name = "pid_fast"
+    default_gains = "fast"
+    outer_hz = CONTROL_DT_S ** -1
+
+    @classmethod
+    def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
+        """``thrust_torque`` at the attitude loop's rate."""
+        return {"action_mode": "thrust_torque", "control_hz": FAST_HZ}
+
+
+class RateLimitedPID(FastCascadedPID):
+    """``FastCascadedPID`` that honours Table 2's rate limit: the attitude PD's implied rate setpoint
+    is clamped to ``config.limits.rate_radps`` (1 rad/s; ``AttitudePIDGains.max_rate_radps``)."""
+
+    name = "pid_rate_limited"
+    default_gains = "fast_rate_limited"

@@ -12,7 +12,8 @@ Protocol
     inputs ``[U1, u_x, u_y]`` [N, -, -]) or ``"rotational"`` (``x^eta = [phi, phidot,
     theta, thetadot, psi, psidot]``, inputs ``[U2, U3, U4]`` [N m]). ``x0 (B, 6)`` start
     states [m, m/s | rad, rad/s]; ``u_seq (B, H, 3)`` inputs, each held (ZOH) over one
-    control period ``T = public_config.control_dt_s``; result row ``[b, j]`` is the state
+    period ``T`` of that subsystem's MPC (``predictor.periods[subsystem]`` where a predictor has
+    them; by default the env's control period); result row ``[b, j]`` is the state
     at the end of period ``j`` (time ``k + j + 1``). ``agents (B,)`` int: which agent's
     model predicts each row (``None``: row-independent). A model adapted online per agent
     (the RNN of eq. 27) reads it; the nominal model ignores it. The MPC calls ``predict``
@@ -118,17 +119,24 @@ class NominalPredictor:
 
     Args:
         config: the env's public configuration (nominal parameters, control period).
-        n_substeps: RK4 steps per control period (>= 1).
+        n_substeps: RK4 steps per period (>= 1).
+        periods: ``{subsystem: period [s]}`` each predicted input is held for (the multi-rate
+            hierarchy: 0.25 s translational, e.g. 0.05 s rotational); default both the env's
+            control period.
     """
 
     name = "nominal"
 
-    def __init__(self, config: PublicConfig, n_substeps: int = 1) -> None:
+    def __init__(self, config: PublicConfig, n_substeps: int = 1, periods: dict[str, float] | None = None) -> None:
         if int(n_substeps) != n_substeps or n_substeps < 1:
             raise ValueError(f"n_substeps must be a positive integer, got {n_substeps}")
         self.config = config
         self.n_substeps = int(n_substeps)
         self.dt_s = float(config.control_dt_s)
+        self.periods = {s: float((periods or {}).get(s, self.dt_s)) for s in SUBSYSTEMS}
+        """Period [s] of each subsystem's predictions."""
+        if not all(v > 0 for v in self.periods.values()) or set(periods or {}) - set(SUBSYSTEMS):
+            raise ValueError(f"periods must map {list(SUBSYSTEMS)} to positive seconds, got {periods}")
         self.compiled_params = pack(config.params)
         """(15,) packed nominal parameters: the MPC's fused compiled path reads them."""
         self.compiled_params.setflags(write=False)
@@ -140,7 +148,7 @@ class NominalPredictor:
         kind = check_subsystem(subsystem)
         x0, u_seq = check_batch(x0, u_seq)
         rollout = dynamics.translational_rollout if kind == dynamics.TRANSLATIONAL_KIND else dynamics.rotational_rollout
-        return rollout(x0, u_seq, self.compiled_params, self.dt_s, self.n_substeps)
+        return rollout(x0, u_seq, self.compiled_params, self.periods[subsystem], self.n_substeps)
 
     def reset(self) -> None:
         """Nothing to reset: the nominal model does not adapt."""

@@ -24,6 +24,7 @@ raises ``FileNotFoundError`` / ``ValueError`` naming the file and the fix.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,7 @@ import numpy as np
 
 from quad_formation_env.config import PublicConfig
 
-from .mpc import ConventionalMPC, MPCConfig
+from .mpc import ConventionalMPC, MPCConfig, _settings
 from .predictors import Predictor, check_batch, check_subsystem
 from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
 from .weights_io import load_weights
@@ -81,18 +82,28 @@ class RNNPredictor:
     name = "rnn"
 
     def __init__(self, weights: Mapping[str, RNNWeights], n_agents: int, adapt: bool = True,
-                 adapt_config: AdaptConfig | None = None, dt_s: float | None = None) -> None:
+                 adapt_config: AdaptConfig | None = None, dt_s: float | None = None,
+                 periods: Mapping[str, float] | None = None) -> None:
         missing = [s for s in SUBSYSTEMS if s not in weights]
         if missing:
             raise ValueError(f"RNNPredictor needs weights for {list(SUBSYSTEMS)}, missing {missing}")
+        base = {}
         for sub in SUBSYSTEMS:
             w = weights[sub]
             if w.subsystem != sub:
                 raise ValueError(f"weights given as {sub!r} are for the {w.subsystem!r} subsystem")
-            if dt_s is not None and abs(w.dt_s - dt_s) > 1e-12:
+            want = dt_s if periods is None else periods.get(sub, dt_s)
+            if periods is None and want is not None and abs(w.dt_s - want) > 1e-12:
                 raise ValueError(f"{sub} RNN was trained at a control period of {w.dt_s} s, the env runs at "
-                                 f"{dt_s} s; retrain with `quad-formation train-rnn` on data at that rate")
-        self.base = {s: weights[s] for s in SUBSYSTEMS}
+                                 f"{want} s; retrain with `quad-formation train-rnn` on data at that rate")
+            if want is not None and abs(w.dt_s - want) > 1e-12:
+                # the RNN is a continuous-time model (eq. 19): integrate it over the MPC's own period
+                steps = max(1, round(w.n_substeps * want / w.dt_s))
+                w = dataclasses.replace(w, dt_s=float(want), n_substeps=int(steps))
+            base[sub] = w
+        self.base = base
+        self.periods = {s: float(self.base[s].dt_s) for s in SUBSYSTEMS}
+        """Period [s] of each subsystem's predictions (``periods`` given: the RNN ODE integrated over it)."""
         self.n_agents, self.adapt = int(n_agents), bool(adapt)
         self.adapters = {s: OnlineAdapter(self.base[s], self.n_agents, adapt_config, enabled=self.adapt)
                          for s in SUBSYSTEMS}
@@ -100,10 +111,11 @@ class RNNPredictor:
 
     @classmethod
     def from_dir(cls, config: PublicConfig, weights_dir: str | Path | None = None, adapt: bool = True,
-                 adapt_config: AdaptConfig | None = None) -> RNNPredictor:
-        """Predictor for ``config.n_quads`` agents from saved weights (default: the shipped ones)."""
+                 adapt_config: AdaptConfig | None = None, periods: Mapping[str, float] | None = None) -> RNNPredictor:
+        """Predictor for ``config.n_quads`` agents from saved weights (default: the shipped ones);
+        ``periods``: each subsystem's MPC period (default: the env's control period, checked)."""
         weights, metas = load_rnn_weights(weights_dir)
-        pred = cls(weights, config.n_quads, adapt, adapt_config, dt_s=float(config.control_dt_s))
+        pred = cls(weights, config.n_quads, adapt, adapt_config, dt_s=float(config.control_dt_s), periods=periods)
         pred.metadata = metas
         return pred
 
@@ -201,9 +213,15 @@ class RNNPredictor:
 class RNNMPC(ConventionalMPC):
     """RNN-DE-MPC: ``ConventionalMPC`` whose predictive model is the (online-adapted) RNN.
 
+    Same hierarchies as ``ConventionalMPC`` (default "builtin": only the translational RNN is used).
+    With a rotational MPC faster than the RNN's training period (hierarchy "fast") the rotational
+    RNN, a continuous-time model (eq. 19), is integrated over the rotational period instead
+    (``RNNPredictor(periods=...)``; midpoint steps no longer than the trained one).
+
     Args:
         config: the env's ``public_config``.
-        mpc_config: MPC settings (default Table 3); field overrides as keywords.
+        mpc_config: MPC settings (default ``MPCConfig()``); field overrides as keywords.
+        hierarchy: a ``HIERARCHIES`` name (see ``ConventionalMPC``).
         predictor: a ready ``Predictor``; default ``RNNPredictor.from_dir(config,
             weights_dir, adapt, adapt_config)``.
         weights_dir: folder with ``rnn_*.safetensors/json`` (default: ``agents/weights``).
@@ -215,10 +233,28 @@ class RNNMPC(ConventionalMPC):
 
     def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None, predictor: Predictor | None = None,
                  weights_dir: str | Path | None = None, adapt: bool = True, adapt_config: AdaptConfig | None = None,
-                 **overrides: Any) -> None:
+                 hierarchy: str | None = None, **overrides: Any) -> None:
+        if hierarchy is None and mpc_config is None:
+            hierarchy = self.default_hierarchy
+        settings = _settings(mpc_config, hierarchy, overrides)
         if predictor is None:
-            predictor = RNNPredictor.from_dir(config, weights_dir, adapt, adapt_config)
-        super().__init__(config, mpc_config, predictor, **overrides)
+            periods = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
+            predictor = RNNPredictor.from_dir(config, weights_dir, adapt, adapt_config, periods=periods)
+        super().__init__(config, settings, predictor)
 
 
-__all__ = ["RNNPredictor", "RNNMPC", "load_rnn_weights", "WEIGHTS_DIR"]
+class HierarchicalRNNMPC(RNNMPC):
+    """``RNNMPC`` over a rotational RNN-DE-MPC at 20 Hz (hierarchy "fast")."""
+
+    name = "rnn_mpc_fast"
+    default_hierarchy = "fast"
+
+
+class PaperRNNMPC(RNNMPC):
+    """``RNNMPC`` as the paper's literal hierarchy: both MPCs at 4 Hz (hierarchy "paper")."""
+
+    name = "rnn_mpc_paper"
+    default_hierarchy = "paper"
+
+
+__all__ = ["RNNPredictor", "RNNMPC", "HierarchicalRNNMPC", "PaperRNNMPC", "load_rnn_weights", "WEIGHTS_DIR"]

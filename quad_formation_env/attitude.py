@@ -30,22 +30,36 @@ class AttitudeGains:
     """PD gains of the attitude loop (angular-acceleration units, scaled by the nominal
     inertia into torques): ``alpha = kp (ref - angle) - kd rate``.
 
-    Defaults: natural frequency 4 rad/s, critically damped for roll and pitch,
-    3 rad/s for yaw, chosen so that a 0.3 rad step keeps the rates under Table 2's
-    1 rad/s at the 100 Hz physics rate. ``max_tilt_rad`` caps the commanded tilt.
+    Defaults: natural frequency 10 rad/s, critically damped, for roll and pitch; 7.1 rad/s
+    (damping 1.06) for yaw. Tuned with ``TranslationalPID`` on the paper scenario, seeds 100-102
+    (never the evaluation seeds 0-9): natural frequencies 4-12 rad/s x damping 0.7 / 1 x outer
+    gains; IAE falls from 14.7 (the first release's 4 rad/s) to 1.55 at 10 rad/s with 102 of
+    3000 rate samples beyond Table 2; 12 rad/s gains < 0.1 IAE for ~25 % more violations, and
+    damping 0.7 trades lower IAE for 2-3x the violations. The torques saturate at Table 2 for
+    tilt errors above ~0.12 rad. ``max_tilt_rad`` caps the commanded tilt.
     """
 
-    kp: tuple[float, float, float] = (16.0, 16.0, 9.0)
-    kd: tuple[float, float, float] = (8.0, 8.0, 6.0)
+    kp: tuple[float, float, float] = (100.0, 100.0, 50.0)
+    kd: tuple[float, float, float] = (20.0, 20.0, 15.0)
     max_tilt_rad: float = 0.6
+    max_rate_radps: float | None = None
+    """If set, each angle error is clamped to ``max_rate kd / kp`` so the PD's implied rate setpoint
+    ``(kp / kd) e`` stays within it (a P-angle / PD-rate cascade with a saturated rate setpoint)."""
 
     def __post_init__(self) -> None:
         if min(self.kp) < 0 or min(self.kd) < 0 or not 0 < self.max_tilt_rad < math.pi / 2:
             raise ValueError("AttitudeGains need kp, kd >= 0 and 0 < max_tilt_rad < pi/2")
+        if self.max_rate_radps is not None and not self.max_rate_radps > 0:
+            raise ValueError(f"AttitudeGains.max_rate_radps must be > 0 or None, got {self.max_rate_radps}")
 
     def vector(self) -> np.ndarray:
-        """(7,) [kp_phi, kp_theta, kp_psi, kd_phi, kd_theta, kd_psi, max_tilt]."""
-        return np.array([*self.kp, *self.kd, self.max_tilt_rad])
+        """(10,) [kp_phi, kp_theta, kp_psi, kd_phi, kd_theta, kd_psi, max_tilt, error bound x 3 (inf: none)]."""
+        kp, kd = np.asarray(self.kp, float), np.asarray(self.kd, float)
+        if self.max_rate_radps is None:
+            bound = np.full(3, np.inf)
+        else:
+            bound = np.where(kp > 0, self.max_rate_radps * kd / np.maximum(kp, 1e-300), np.inf)
+        return np.array([*kp, *kd, self.max_tilt_rad, *bound])
 
 
 @njit(**_JIT)
@@ -64,10 +78,15 @@ def _wrap(a):
 
 @njit(**_JIT)
 def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high, out):
-    """PD torques for one quad: s (12,) state, pn packed nominal parameters; writes U2..U4 into out[1:4]."""
-    a_phi = gains[0] * (ref_phi - s[6]) - gains[3] * s[7]
-    a_theta = gains[1] * (ref_theta - s[8]) - gains[4] * s[9]
-    a_psi = gains[2] * _wrap(ref_psi - s[10]) - gains[5] * s[11]
+    """PD torques for one quad: s (12,) state, pn packed nominal parameters; writes U2..U4 into out[1:4].
+
+    The angle errors are clamped to ``gains[7:10]`` (``AttitudeGains.max_rate_radps``; inf: none)."""
+    e_phi = min(max(ref_phi - s[6], -gains[7]), gains[7])
+    e_theta = min(max(ref_theta - s[8], -gains[8]), gains[8])
+    e_psi = min(max(_wrap(ref_psi - s[10]), -gains[9]), gains[9])
+    a_phi = gains[0] * e_phi - gains[3] * s[7]
+    a_theta = gains[1] * e_theta - gains[4] * s[9]
+    a_psi = gains[2] * e_psi - gains[5] * s[11]
     out[1] = min(max(a_phi * pn[P_IXX] / pn[P_ARM], u_low[1]), u_high[1])
     out[2] = min(max(a_theta * pn[P_IYY] / pn[P_ARM], u_low[2]), u_high[2])
     out[3] = min(max(a_psi * pn[P_IZZ], u_low[3]), u_high[3])

@@ -16,13 +16,20 @@ iae                 eq. (48): ``1/(N H_T) sum_i sum_{k=1}^{H_T} ||p_i(k) - r_i(k
 formation_rmse_m    ``sqrt(mean ||p_i - (p_leader + offset_i)||^2)`` over followers and grid steps k >= 1
                     (NaN with a single quad).
 path_rmse_m         ``sqrt(mean ||p_i - (p_traj + offset_i)||^2)`` over all quads and grid steps k >= 1.
-min_pair_distance_m smallest distance between two live quads over all samples (inf for one quad).
-collisions          pair-steps (unordered pairs, samples k = 1..T) of live quads closer than D_safe (eq. 8).
-comm_losses         pair-steps of live graph neighbours farther than D_com (eq. 9).
-violations          component-steps (samples k = 1..T) outside the Table 2 state constraints:
+min_pair_distance_m smallest distance between two live quads at k = 0 and on the grid (inf for one quad).
+collisions          pair-steps (unordered pairs, grid steps k = 1..H_T) of live quads closer than D_safe (eq. 8).
+comm_losses         pair-steps of live graph neighbours farther than D_com (eq. 9), on the grid.
+violations          component-steps (grid steps k = 1..H_T) outside the Table 2 state constraints:
                     ``|phi|, |theta| > roll_pitch_rad``, ``|psi| > yaw_rad``, any Euler rate > ``rate_radps``.
+rate_samples        live Euler-rate samples on the grid (3 per live quad and grid step): the denominator
+                    of a violation share (3000 for the paper: 5 quads x 200 steps x 3 rates).
 crashes             number of quads that crashed.
 ms_per_step         median controller compute time per control step [ms] (NaN when not recorded).
+ms_per_period       controller compute time per grid period [ms] (all control steps inside it: a
+                    multi-rate controller's every solve), the mean over the episode.
+
+Every metric is taken on the grid (4 Hz for the paper), so controllers running at 4 Hz, 20 Hz or
+any other rate are scored and counted alike.
 ==================  ==============================================================================
 
 "Live" uses ``done_steps`` when given (quad i counts up to and including sample
@@ -211,6 +218,13 @@ def _on_grid(record: EpisodeRecord, grid_hz: float) -> tuple[np.ndarray, callabl
     return grid, sample
 
 
+def _live_on_grid(record: EpisodeRecord, live: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """(H_T, N) bool: quad live at each grid point (at the first sample at or after it)."""
+    t = np.asarray(record.times_s, dtype=float)
+    idx = np.minimum(np.searchsorted(t, grid - 1e-9), len(t) - 1)
+    return live[idx]
+
+
 def _live(record: EpisodeRecord) -> np.ndarray:
     """(T+1, N) bool: quad live at each sample."""
     t1, n = record.states.shape[:2]
@@ -248,28 +262,38 @@ def compute_metrics(record: EpisodeRecord, grid_hz: float = 4.0) -> dict[str, fl
         else:
             out.update(iae=float("nan"), iae_position=float("nan"), iae_attitude=float("nan"),
                        path_rmse_m=float("nan"), formation_rmse_m=float("nan"))
+        # every count below is taken on the same grid k = 1..H_T (states interpolated where the grid
+        # points are not samples), so a controller running at another rate is counted alike
         live = _live(record)
-        pos_all = states[..., POSITION]
+        if len(grid):
+            s_all, live_g = sample(states), _live_on_grid(record, live, grid)
+        else:
+            s_all, live_g = states[:0], live[:0]
+        pos_all = s_all[..., POSITION]
         iu, ju = np.triu_indices(n, 1)
-        d = np.linalg.norm(pos_all[:, ju] - pos_all[:, iu], axis=-1)  # (T+1, pairs)
-        pair_live = live[:, iu] & live[:, ju]
+        d = np.linalg.norm(pos_all[:, ju] - pos_all[:, iu], axis=-1)  # (H_T, pairs)
+        pair_live = live_g[:, iu] & live_g[:, ju]
         d_live = np.where(pair_live & np.isfinite(d), d, np.inf)
-        out["min_pair_distance_m"] = float(d_live.min()) if d_live.size else float("inf")
-        later = slice(1, None)
-        out["collisions"] = int(np.sum(d_live[later] < record.d_safe_m))
+        d0 = np.linalg.norm(states[0, ju, :][:, POSITION] - states[0, iu, :][:, POSITION], axis=-1)
+        d_min = min(float(d_live.min()) if d_live.size else float("inf"),
+                    float(d0[np.isfinite(d0)].min()) if np.isfinite(d0).any() else float("inf"))
+        out["min_pair_distance_m"] = d_min
+        out["collisions"] = int(np.sum(d_live < record.d_safe_m))
         graph = np.asarray(record.adjacency, bool)[iu, ju]
-        out["comm_losses"] = int(np.sum(pair_live[later] & graph & (d[later] > record.d_com_m)))
+        out["comm_losses"] = int(np.sum(pair_live & graph & (d > record.d_com_m)))
         lim = record.limits
-        s1 = states[later]
         viol = (
-            (np.abs(s1[..., [PHI, THETA]]) > lim.roll_pitch_rad).sum(-1)
-            + (np.abs(s1[..., PSI]) > lim.yaw_rad)
-            + (np.abs(s1[..., RATES]) > lim.rate_radps).sum(-1)
+            (np.abs(s_all[..., [PHI, THETA]]) > lim.roll_pitch_rad).sum(-1)
+            + (np.abs(s_all[..., PSI]) > lim.yaw_rad)
+            + (np.abs(s_all[..., RATES]) > lim.rate_radps).sum(-1)
         )
-        out["violations"] = int(np.sum(viol * live[later]))
+        out["violations"] = int(np.sum(viol * live_g))
+        out["rate_samples"] = int(3 * np.sum(live_g))
     out["crashes"] = int(np.sum(record.crashed))
     ct = record.compute_time_s
-    out["ms_per_step"] = float(np.nanmedian(ct) * 1e3) if ct is not None and np.any(np.isfinite(ct)) else float("nan")
+    known = ct is not None and np.any(np.isfinite(ct))
+    out["ms_per_step"] = float(np.nanmedian(ct) * 1e3) if known else float("nan")
+    out["ms_per_period"] = float(np.nansum(ct) * 1e3 / len(grid)) if known and len(grid) else float("nan")
     return out
 
 

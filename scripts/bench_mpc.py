@@ -132,14 +132,14 @@ def run(args) -> dict:
     t_de = []
     for r in range(3 * repeats):
         t0 = time.process_time()
-        de.minimize(cost5, low5, high5, np.random.default_rng(r), policy.de_cfg)
+        de.minimize(cost5, low5, high5, np.random.default_rng(r), policy.solvers[0].de_config)
         t_de.append(time.process_time() - t0)
-    n_calls = policy.de_cfg.generations + 1
+    n_calls = policy.solvers[0].de_config.generations + 1
     cost_us = 1e6 * statistics.median(t_cost)
     de_over_us = 1e6 * statistics.median(t_de) / n_calls - cost_us
 
     # our DE vs scipy's on one agent's translational problems, same budget and initial population
-    cfg = policy.de_cfg
+    cfg = policy.solvers[0].de_config
     ours_t, ours_cpu, ours_c, sp_t, sp_cpu, sp_c = [], [], [], [], [], []
     picks = np.linspace(0, len(problems) - 1, min(n_prob, len(problems))).round().astype(int)
     lo0, hi0 = problems[0][1][0], problems[0][2][0]

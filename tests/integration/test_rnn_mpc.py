@@ -13,7 +13,7 @@ from agents.lab.evaluation import evaluate
 from agents.mpc import ConventionalMPC
 from agents.predictors import Predictor
 from agents.rnn import SUBSYSTEMS, DynamicalRNN
-from agents.rnn_mpc import RNNMPC, WEIGHTS_DIR, RNNPredictor, load_rnn_weights
+from agents.rnn_mpc import RNNMPC, WEIGHTS_DIR, PaperRNNMPC, RNNPredictor, load_rnn_weights
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +21,10 @@ def shipped():
     return load_rnn_weights()
 
 
-def _env_and_mpc(**kw):
-    env = quad_formation_env.parallel_env("paper", **RNNMPC.env_overrides())
-    mpc = RNNMPC(env.public_config, **kw)
+def _env_and_mpc(cls=PaperRNNMPC, **kw):
+    """The paper's hierarchy: both subsystems' RNNs inside the DE."""
+    env = quad_formation_env.parallel_env("paper", **cls.env_overrides())
+    mpc = cls(env.public_config, **kw)
     return env, mpc
 
 
@@ -60,7 +61,7 @@ def test_shipped_weights_metadata(shipped):
 
 
 def test_rnn_mpc_is_a_conventional_mpc_with_the_rnn_predictor():
-    env, mpc = _env_and_mpc()
+    env, mpc = _env_and_mpc(RNNMPC)
     assert isinstance(mpc, ConventionalMPC) and isinstance(mpc.predictor, RNNPredictor)
     assert isinstance(mpc.predictor, Predictor) and not hasattr(mpc.predictor, "compiled_params")
     assert mpc.name == "rnn_mpc" and mpc.predictor.adapt
@@ -151,6 +152,11 @@ def test_weights_errors(tmp_path):
     (d / "rnn_translational.json").write_text("{not json")
     with pytest.raises(ValueError, match="JSON"):
         load_rnn_weights(d)
-    slow = quad_formation_env.parallel_env("paper", **RNNMPC.env_overrides(), control_hz=10.0)
-    with pytest.raises(ValueError, match="control period"):
+    slow = quad_formation_env.parallel_env("paper", **{**RNNMPC.env_overrides(), "control_hz": 10.0})
+    with pytest.raises(ValueError, match="control_hz=4"):
         RNNMPC(slow.public_config)
+    weights, _ = load_rnn_weights()
+    with pytest.raises(ValueError, match="control period"):
+        RNNPredictor(weights, 5, dt_s=0.1)  # no MPC periods given: the env's rate must be the trained one
+    fast = RNNPredictor(weights, 5, periods={"translational": 0.25, "rotational": 0.05})
+    assert fast.periods == {"translational": 0.25, "rotational": 0.05}

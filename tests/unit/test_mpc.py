@@ -10,7 +10,8 @@ import pytest
 import agents.mpc as mpc_mod
 from agents import de
 from agents.base import make_policy
-from agents.mpc import ConventionalMPC, MPCConfig, move_scale
+from agents.mpc import ConventionalMPC, HierarchicalMPC, MPCConfig, PaperMPC, move_scale
+from agents.mpc_settings import hierarchy_config, lqr_terminal
 from agents.mpc_cost import SubsystemCost, settings_vector
 from agents.predictors import NominalPredictor
 from quad_formation_env.config import make_config
@@ -35,12 +36,17 @@ def test_defaults_are_table_3(config):
               m.compensation_translational, m.compensation_rotational):
         assert q == (1.0, 1.0, 1.0)
     assert m.strategy == "adaptive" and m.warm_start
-    assert ConventionalMPC(config).psi_r == pytest.approx(math.pi / 6)
+    assert PaperMPC(config).psi_r == pytest.approx(math.pi / 6)
+    paper = hierarchy_config("paper")
+    assert (paper.translational_hz, paper.rotational_hz, paper.rotational_steps) == (4.0, 4.0, (3, 2))
+    assert paper.de_config(rotational=True) == paper.de_config()  # Table 3 budget for both loops
 
 
 @pytest.mark.parametrize("bad", [{"horizon": 0}, {"control_horizon": 4}, {"fallback": "panic"}, {"rho": -1.0},
                                  {"max_tilt_rad": 2.0}, {"pop_size": 3}, {"du_scale_rotational": (1.0, 0.0, 1.0)},
-                                 {"tilt_lag": "sometimes"}])
+                                 {"tilt_lag": "sometimes"}, {"inner_loop": "pd"}, {"rate_limits": "some"},
+                                 {"rotational_hz": 6.0}, {"rotational_control_horizon": 9},
+                                 {"terminal_scale": -1.0}])
 def test_invalid_settings_raise(bad):
     with pytest.raises(ValueError):
         MPCConfig(**bad)
@@ -50,9 +56,18 @@ def test_unknown_override_and_wrong_action_mode_raise(config):
     with pytest.raises(ValueError, match="unknown MPC setting"):
         ConventionalMPC(config, horizn=3)
     with pytest.raises(ValueError, match="thrust_torque"):
-        ConventionalMPC(make_config("paper", action_mode="translational").public())
-    assert ConventionalMPC.env_overrides() == {"action_mode": "thrust_torque"}
-    assert ConventionalMPC.env_overrides(horizon=5)["preview_steps"] == 5
+        PaperMPC(make_config("paper", action_mode="translational").public())
+    with pytest.raises(ValueError, match="translational"):
+        ConventionalMPC(config)
+    with pytest.raises(ValueError, match="control_hz=20"):
+        HierarchicalMPC(config)
+    assert ConventionalMPC.env_overrides() == {"action_mode": "translational", "control_hz": 4.0}
+    assert PaperMPC.env_overrides() == {"action_mode": "thrust_torque", "control_hz": 4.0}
+    assert PaperMPC.env_overrides(horizon=5)["preview_steps"] == 5
+    # the fast hierarchy runs the env at 20 Hz and needs the preview of 3 translational periods
+    assert HierarchicalMPC.env_overrides() == {"action_mode": "thrust_torque", "control_hz": 20.0,
+                                               "preview_steps": 15}
+    assert ConventionalMPC.env_overrides(hierarchy="fast", rotational_hz=8.0)["control_hz"] == 8.0
 
 
 def test_move_scale(config):
@@ -63,13 +78,30 @@ def test_move_scale(config):
     assert p.arm_m * rot[0] / p.ixx * T * T / 2 == pytest.approx(1.0)
     assert rot[2] / p.izz * T * T / 2 == pytest.approx(1.0)
     assert trans[1] == trans[2] == pytest.approx(math.sin(0.6))
+    _, rot20 = move_scale(config, 0.6, 0.25, 0.05)  # the rotational MPC's own period
+    assert p.arm_m * rot20[0] / p.ixx * 0.05 ** 2 / 2 == pytest.approx(1.0)
+
+
+def test_lqr_terminal_is_the_riccati_cost_to_go(config):
+    """Per axis P solves the discrete Riccati equation of the sampled double integrator; scale 0: none."""
+    m = MPCConfig()
+    scale, _ = move_scale(config, m.max_tilt_rad)
+    p3 = lqr_terminal(config, m, scale, T)
+    assert np.all(lqr_terminal(config, MPCConfig(terminal_scale=0.0), scale, T) == 0)
+    a, b = np.array([[1, T], [0, 1]]), np.array([[T * T / 2], [T]])
+    for axis, acc in ((0, 9.81 * scale[1]), (2, scale[0] / config.params.mass_kg)):
+        pm = np.array([[p3[axis, 0], p3[axis, 1]], [p3[axis, 1], p3[axis, 2]]]) / m.terminal_scale
+        assert np.all(np.linalg.eigvalsh(pm) > 0)
+        q, r = np.diag([1.0, m.q_velocity[axis]]), m.rho / acc ** 2
+        riccati = q + a.T @ pm @ a - a.T @ pm @ b @ np.linalg.inv(r + b.T @ pm @ b) @ b.T @ pm @ a
+        np.testing.assert_allclose(riccati, pm, rtol=1e-8)
 
 
 # ---------------------------------------------------------------- compiled cost vs reference
 
 
 def reference_cost(kind, cand, pred, u_prev, ref, comp, nb_pos, coll, comm, m: MPCConfig, xlim, ulim, dulim,
-                   tilt_sin, du_scale, q, q_rate, d_safe, d_com):
+                   tilt_sin, du_scale, q, q_rate, d_safe, d_com, terminal=np.zeros((3, 3))):
     """Eqs. (11a)/(12a) + (13)-(16), written plainly. Returns (cost, penalty)."""
     hp, hu = m.horizon, m.control_horizon
     u = cand.reshape(hu, 3)
@@ -78,6 +110,11 @@ def reference_cost(kind, cand, pred, u_prev, ref, comp, nb_pos, coll, comm, m: M
     if kind == 1:
         err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
     track = np.sum(q * err ** 2) + np.sum(q_rate * (pred[:, 1::2] - ref[:, 1::2]) ** 2)
+    ev = pred[-1, 1::2] - ref[-1, 1::2]
+    for a in range(3):
+        pm = np.array([[terminal[a, 0], terminal[a, 1]], [terminal[a, 1], terminal[a, 2]]])
+        e = np.array([err[-1, a], ev[a]])
+        track += e @ pm @ e
     du = np.diff(np.vstack([u_prev, u]), axis=0)
     move = m.rho * np.sum((du / du_scale) ** 2)
 
@@ -126,9 +163,10 @@ def test_compiled_cost_matches_reference(config, kind):
     dulim = np.stack([-du_max, du_max])
     du_scale = np.array([7.0, 0.5, 0.5]) if kind == 0 else np.array([40.0, 40.0, 8.0])
     q, q_rate = np.array([1.0, 2.0, 0.5]), np.array([0.1, 0.2, 0.3])
+    terminal = rng.uniform(0.1, 2.0, (3, 3))
     w = settings_vector(hp, hu, q, (1, 1, 1), du_scale, q_rate, m.rho, m.mu, m.lam, m.alpha, m.s_penalty,
                         m.sigma if kind == 0 else 0.0, config.d_safe_m, config.d_com_m, tilt_sin, kind == 1,
-                        kind == 1, True, False)
+                        kind == 1, True, False, terminal=terminal)
     pred_model = NominalPredictor(config)
     costs = {}
     for fused in (True, False):
@@ -148,7 +186,7 @@ def test_compiled_cost_matches_reference(config, kind):
             pred = pred_model.predict(sub, x0[p:p + 1], u_seq[None])[0]
             c, pen = reference_cost(kind, cand, pred, u_prev[p], ref[p], comp[p], nb_pos[p], coll[p], comm[p], m,
                                     xlim, ulim, dulim, tilt_sin, du_scale, q, q_rate, config.d_safe_m,
-                                    config.d_com_m)
+                                    config.d_com_m, terminal)
             assert costs[True][0][p, i] == pytest.approx(c, rel=1e-9)
             assert costs[True][1][p, i] == pytest.approx(pen, rel=1e-9, abs=1e-9)
 
@@ -176,10 +214,10 @@ def test_tilt_lag_input_timing(mode, expected):
 # ---------------------------------------------------------------- the policy
 
 
-def _observations(config, seed=0):
+def _observations(config, seed=0, cls=PaperMPC):
     import quad_formation_env as qfe
 
-    env = qfe.parallel_env(scenario="paper", **ConventionalMPC.env_overrides())
+    env = qfe.parallel_env(scenario="paper", **cls.env_overrides())
     obs, _ = env.reset(seed=seed)
     return env, obs
 
@@ -189,7 +227,7 @@ SMALL = {"pop_size": 12, "generations": 6}
 
 def test_act_contract(config):
     env, obs = _observations(config)
-    pol = make_policy("mpc", env.public_config, **SMALL)
+    pol = make_policy("mpc_paper", env.public_config, **SMALL)
     pol.reset(seed=3)
     act = pol.act(obs)
     space = env.action_space("quad_0")
@@ -208,7 +246,7 @@ def test_act_contract(config):
 
 def test_nan_observation_raises(config):
     env, obs = _observations(config)
-    pol = ConventionalMPC(env.public_config, **SMALL)
+    pol = PaperMPC(env.public_config, **SMALL)
     obs["quad_1"] = obs["quad_1"].copy()
     obs["quad_1"][4] = np.nan
     with pytest.raises(ValueError, match="quad_1"):
@@ -221,7 +259,7 @@ def test_nan_observation_raises(config):
 
 def test_one_batched_de_call_per_subsystem_and_warm_start(config, monkeypatch):
     env, obs = _observations(config)
-    pol = ConventionalMPC(env.public_config, **SMALL)
+    pol = PaperMPC(env.public_config, **SMALL)
     calls = []
     real = de.minimize
 
@@ -232,7 +270,7 @@ def test_one_batched_de_call_per_subsystem_and_warm_start(config, monkeypatch):
     monkeypatch.setattr(mpc_mod.de, "minimize", spy)
     pol.act(obs)
     assert [c[0] for c in calls] == [(5, 6), (5, 6)]
-    plan_z = pol.warm_rows[0].copy()
+    plan_z = pol.warm_rows[0].copy()  # translational plans (eq. 35 warm start)
     calls.clear()
     pol.act(obs)
     init = calls[0][1]
@@ -247,7 +285,7 @@ def test_infeasible_step_falls_back_and_flags(config):
     state = lay.slices["state"]
     obs["quad_2"][state.start + 7] = 9.0  # phidot far beyond what 50 N m can undo in one period
     for fallback in ("hover", "previous", "best"):
-        pol = ConventionalMPC(env.public_config, fallback=fallback, **SMALL)
+        pol = PaperMPC(env.public_config, fallback=fallback, **SMALL)
         act = pol.act(obs)
         assert pol.diagnostics["infeasible"] == {"quad_2": ["rotational"]}
         assert pol.diagnostics["n_infeasible"]["rotational"] == 1
@@ -286,8 +324,8 @@ def test_plugged_predictor_gives_same_actions(config):
     batch and yields the same actions as the fused nominal path."""
     env, obs = _observations(config)
     plain = _PlainPredictor(env.public_config)
-    rnn = ConventionalMPC(env.public_config, predictor=plain, **SMALL)
-    ref = ConventionalMPC(env.public_config, **SMALL)
+    rnn = PaperMPC(env.public_config, predictor=plain, **SMALL)
+    ref = PaperMPC(env.public_config, **SMALL)
     for pol in (rnn, ref):
         pol.reset(seed=5)
     a, b = rnn.act(obs), ref.act(obs)

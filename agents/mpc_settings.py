@@ -1,0 +1,293 @@
+"""Settings of the hierarchical DE-MPC (``agents.mpc``): ``MPCConfig``, the named hierarchies and the
+derived weights (move units, LQR terminal cost).
+
+Hierarchies (``HIERARCHIES``, DESIGN section 7). The translational DE-MPC always runs at the
+paper's f_s = 4 Hz (``translational_hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16); the inner loop is
+
+- ``"builtin"`` (default): the env's built-in attitude loop at the physics rate (``translational``
+  action mode); the MPC outputs ``[U1, u_x, u_y]``;
+- ``"fast"``: a rotational DE-MPC (eqs. 12, 15) at ``rotational_hz`` (20 Hz) with its own horizon,
+  DE budget, warm start and compiled cost; the env runs at that rate, the translational MPC
+  every ``rotational_hz / translational_hz`` steps;
+- ``"paper"``: the paper's literal hierarchy, both MPCs at 4 Hz with Table 3's budget.
+
+Rate limits (``rate_limits``): eqs. (12b)/(15) constrain the rotational *outputs* (angles) only
+(``"angles"``); ``"table2"`` also penalizes predicted Euler rates outside Table 2 (1 rad/s) with
+the S-penalty, as the first release did. Only a rotational MPC has them (the built-in loop has none).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quad_formation_env.config import PublicConfig
+
+from . import de
+
+INNER_LOOPS = ("builtin", "mpc")
+RATE_LIMITS = ("angles", "table2")
+
+FALLBACKS = ("hover", "previous", "best")
+TILT_LAGS = ("none", "delay", "trapezoid")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Settings of the hierarchical MPC (``agents.mpc``).
+
+    Defaults are the paper's Table 3 and section 7.2 (NP = NC = 50, Q = R = I, rho = 0.5,
+    mu = lambda = alpha = 1, S = sigma = 1e5, H_p = 3, H_u = 2, E = I, psi_r from the public
+    config) except the documented deviations ``tilt_lag``, ``q_velocity``, ``q_rate``, the move
+    units ``du_scale_*``, ``max_tilt_rad``, the terminal cost, and the multi-rate hierarchy
+    (``inner_loop``, ``rotational_*``; see the module and ``agents.mpc`` docstrings for why).
+    """
+
+    pop_size: int = 50
+    """NP, DE individuals per agent problem (Table 3)."""
+    generations: int = 50
+    """NC, DE generations per solve (Table 3)."""
+    strategy: str = "adaptive"
+    """DE variant: "adaptive" (ZEPDE-style, the paper's; F and CR are adapted, Table 3 gives none)
+    or "rand1bin" with ``de_f``, ``de_cr``."""
+    de_f: float = 0.5
+    """F of "rand1bin"."""
+    de_cr: float = 0.9
+    """CR of "rand1bin"."""
+    horizon: int = 3
+    """H_p, prediction horizon in control periods (section 7.2)."""
+    control_horizon: int = 2
+    """H_u, inputs optimized; the last is held to H_p (section 7.2)."""
+    q_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of Q^zeta on the position error [1/m^2] (Table 3: I)."""
+    r_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of R^zeta on the moves of [U1, u_x, u_y] (Table 3: I)."""
+    q_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of Q^eta on the attitude error [1/rad^2] (Table 3: I)."""
+    r_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of R^eta on the moves of [U2, U3, U4] (Table 3: I)."""
+    q_velocity: tuple[float, float, float] = (0.3, 0.3, 0.3)
+    """Weights [s^2/m^2] on the predicted velocity error to the reference velocity (finite differences
+    of the position references). Not in the paper (deviation: without it the 4 Hz hierarchy
+    oscillates under the section 7.2 noise; 0 = Table 3's cost)."""
+    q_rate: tuple[float, float, float] = (0.02, 0.02, 0.02)
+    """Weights [s^2/rad^2] on the predicted Euler-angle rates (reference 0). Not in the paper
+    (deviation: damps the attitude loop, -10 % IAE and -25 % rate violations; 0 = off)."""
+    du_scale_translational: tuple[float, float, float] | None = None
+    """Units the R^zeta norm measures moves in: R applies to du / du_scale. None (default):
+    :func:`move_scale` (U1 moves by the altitude change they cause over one period, tilt moves
+    relative to the tilt range); (1, 1, 1): raw physical units, which Table 3 leaves implicit."""
+    du_scale_rotational: tuple[float, float, float] | None = None
+    """Same for [U2, U3, U4]: None = by the angle change over one period [rad]; (1, 1, 1) = N m."""
+    tilt_lag: str = "delay"
+    """Translational model of the rotational loop's lag: the tilt (u_x, u_y) planned for step
+    k + j is reached at k + j + 1. "delay": each period sees the tilt at its start (period 0 the
+    measured one); "trapezoid": the mean of the tilts at its start and end; "none": the paper's
+    literal model (the tilt acts at once), with which the 4 Hz hierarchy oscillates."""
+    rho: float = 0.5
+    """Input-move penalty factor rho (Table 3)."""
+    mu: float = 1.0
+    """Weight of the state-limit penalties (Table 3)."""
+    lam: float = 1.0
+    """lambda, weight of the input-limit penalties (Table 3)."""
+    alpha: float = 1.0
+    """Weight of the input-move-limit penalties (Table 3)."""
+    s_penalty: float = 1.0e5
+    """s_i of S(a), eq. (14), where a constraint is violated."""
+    sigma: float = 1.0e5
+    """Weight of the collision/communication term L(k), eq. (16)."""
+    compensation_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of E in eq. (10) for the positions (paper: I)."""
+    compensation_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of E in eq. (10) for the angles (paper: I)."""
+    psi_ref_rad: float | None = None
+    """Reference yaw psi_r; None: the public config's (pi/6 in the paper)."""
+    max_tilt_rad: float = 0.6
+    """Largest tilt the translational MPC may command: |(u_x, u_y)| <= sin(max_tilt). Not in the
+    paper (Table 2 only bounds |phi|, |theta| by pi/2); a margin below the crash tilt."""
+    du_max_translational: tuple[float, float, float] | None = None
+    """Input-move limits (11d) on [U1, u_x, u_y] per period; None: unconstrained (the paper gives none)."""
+    du_max_rotational: tuple[float, float, float] | None = None
+    """Input-move limits (12d) on [U2, U3, U4] per period; None: unconstrained."""
+    rate_limit_radps: float | None = None
+    """Bound on the predicted Euler-angle rates with ``rate_limits="table2"``; None: Table 2's (1 rad/s)."""
+    rate_limits: str = "angles"
+    """Rotational state constraints: "angles" (eqs. 12b/15: only phi, theta, psi within Table 2) or
+    "table2" (the Euler rates too, S-penalized beyond ``rate_limit_radps``)."""
+    inner_loop: str = "builtin"
+    """"builtin": the env's attitude loop at the physics rate closes the rotational subsystem (the MPC
+    outputs ``[U1, u_x, u_y]``); "mpc": a rotational DE-MPC at ``rotational_hz`` (outputs ``[U1..U4]``)."""
+    translational_hz: float = 4.0
+    """Rate of the translational MPC (the paper's f_s); the env's scenario grid."""
+    rotational_hz: float = 20.0
+    """Rate of the rotational DE-MPC (``inner_loop="mpc"``); a multiple of ``translational_hz``."""
+    rotational_horizon: int = 5
+    """H_p of the rotational MPC, in rotational periods."""
+    rotational_control_horizon: int = 2
+    """H_u of the rotational MPC."""
+    rotational_pop_size: int = 20
+    """NP of the rotational DE (Table 3's 50 is kept by the "paper" hierarchy)."""
+    rotational_generations: int = 15
+    """NC of the rotational DE, warm started (eq. 35) every rotational period."""
+    terminal_scale: float = 0.3
+    """Scale of the LQR terminal cost on the last predicted translational error (eq. 33e relaxed,
+    :func:`lqr_terminal`); 0: none (the paper's cost, which is knife-edge in q_velocity and rho)."""
+    n_substeps: int = 1
+    """RK4 steps per control period of the nominal predictor (see ``NominalPredictor``)."""
+    warm_start: bool = True
+    """Seed the DE with the shifted previous solution (eq. 35) and the held applied input."""
+    fallback: str = "hover"
+    """What to apply when no candidate satisfies the constraints: "hover", "previous" or "best"."""
+    feasibility_tol: float = 1.0e-3
+    """Constraint violation (in the constraint's units) still counted as feasible."""
+    fused: bool = True
+    """Evaluate the nominal model inside the compiled cost kernel (same result, faster)."""
+
+    def __post_init__(self) -> None:
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"MPCConfig.horizon must be a positive integer, got {self.horizon}")
+        if int(self.control_horizon) != self.control_horizon or not 1 <= self.control_horizon <= self.horizon:
+            raise ValueError(f"MPCConfig.control_horizon must be in [1, horizon={self.horizon}], "
+                             f"got {self.control_horizon}")
+        if self.tilt_lag not in TILT_LAGS:
+            raise ValueError(f"MPCConfig.tilt_lag must be one of {TILT_LAGS}, got {self.tilt_lag!r}")
+        if self.rate_limits not in RATE_LIMITS:
+            raise ValueError(f"MPCConfig.rate_limits must be one of {RATE_LIMITS}, got {self.rate_limits!r}")
+        if self.inner_loop not in INNER_LOOPS:
+            raise ValueError(f"MPCConfig.inner_loop must be one of {INNER_LOOPS}, got {self.inner_loop!r}")
+        ratio = self.rotational_hz / self.translational_hz
+        if not (self.translational_hz > 0 and ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
+            raise ValueError(f"MPCConfig.rotational_hz must be a multiple of translational_hz="
+                             f"{self.translational_hz}, got {self.rotational_hz}")
+        if int(self.rotational_horizon) != self.rotational_horizon or self.rotational_horizon < 1 or not (
+                1 <= self.rotational_control_horizon <= self.rotational_horizon):
+            raise ValueError(f"MPCConfig needs 1 <= rotational_control_horizon <= rotational_horizon, got "
+                             f"{self.rotational_control_horizon}, {self.rotational_horizon}")
+        if not (math.isfinite(self.terminal_scale) and self.terminal_scale >= 0):
+            raise ValueError(f"MPCConfig.terminal_scale must be finite and >= 0, got {self.terminal_scale}")
+        if self.fallback not in FALLBACKS:
+            raise ValueError(f"MPCConfig.fallback must be one of {FALLBACKS}, got {self.fallback!r}")
+        if not 0 < self.max_tilt_rad < math.pi / 2:
+            raise ValueError(f"MPCConfig.max_tilt_rad must be in (0, pi/2), got {self.max_tilt_rad}")
+        for name in ("rho", "mu", "lam", "alpha", "s_penalty", "sigma", "feasibility_tol"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"MPCConfig.{name} must be finite and >= 0, got {v}")
+        for name in ("du_scale_translational", "du_scale_rotational"):
+            v = getattr(self, name)
+            if v is not None and (len(v) != 3 or not all(math.isfinite(x) and x > 0 for x in v)):
+                raise ValueError(f"MPCConfig.{name} must be None or three finite values > 0, got {v}")
+        self.de_config()  # validates pop_size, generations, strategy, F, CR
+        self.de_config(rotational=True)
+
+    def de_config(self, rotational: bool = False) -> de.DEConfig:
+        """The DE settings of the translational MPC, or of the rotational one when its rate differs
+        from the translational rate (otherwise both use Table 3's NP, NC: the paper's hierarchy)."""
+        fast = rotational and self.rotational_hz != self.translational_hz
+        return de.DEConfig(pop_size=self.rotational_pop_size if fast else self.pop_size,
+                           generations=self.rotational_generations if fast else self.generations,
+                           strategy=self.strategy, f=self.de_f, cr=self.de_cr)
+
+    @property
+    def steps_per_period(self) -> int:
+        """Env control steps per translational period (1 with the built-in inner loop)."""
+        return 1 if self.inner_loop == "builtin" else int(round(self.rotational_hz / self.translational_hz))
+
+    @property
+    def env_control_hz(self) -> float:
+        """The env's control rate this MPC needs."""
+        return self.translational_hz if self.inner_loop == "builtin" else self.rotational_hz
+
+    @property
+    def rotational_steps(self) -> tuple[int, int]:
+        """``(H_p, H_u)`` of the rotational MPC: the translational ones in the paper's hierarchy."""
+        if self.rotational_hz == self.translational_hz:
+            return self.horizon, self.control_horizon
+        return int(self.rotational_horizon), int(self.rotational_control_horizon)
+
+
+def move_scale(config: PublicConfig, max_tilt_rad: float, translational_dt_s: float | None = None,
+               rotational_dt_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Default units of the input moves in the R-norm: ``(3,)`` translational and rotational scales.
+
+    Table 3's ``R = I`` does not say in which units; the physical ones (N next to a unitless
+    tilt next to N m) make the rotational MPC unable to move (a 10 N m move costs as much as a
+    3 rad attitude error). We measure ``U1`` and the torques by the output change they cause
+    over one period ``T`` of that subsystem's MPC from rest (ZOH, nominal model; default: the
+    env's control period): ``U1``: ``2 m / T^2`` [N per m];
+    ``U2, U3``: ``2 I / (l T^2)`` [N m per rad]; ``U4``: ``2 Izz / T^2``; so ``R = I`` weighs such a
+    move like a tracking error of the same size. The tilt inputs ``u_x, u_y`` are measured
+    relative to their range ``sin(max_tilt)`` (their one-period output effect, ``g T^2 / 2``
+    per unit, would make tilt moves nearly free and the attitude reference jumpy; tuned).
+    """
+    p = config.params
+    t2 = (translational_dt_s or config.control_dt_s) ** 2
+    r2 = (rotational_dt_s or config.control_dt_s) ** 2
+    tilt = math.sin(max_tilt_rad)
+    trans = np.array([2 * p.mass_kg / t2, tilt, tilt])
+    rot = np.array([2 * p.ixx / (p.arm_m * r2), 2 * p.iyy / (p.arm_m * r2), 2 * p.izz / r2])
+    return trans, rot
+
+
+def measured_tilt(attitude: np.ndarray) -> np.ndarray:
+    """``(n, 2)`` intermediate inputs ``(u_x, u_y)`` of eq. (1) for attitudes ``(n, 3)`` [rad]."""
+    cphi, sphi = np.cos(attitude[:, 0]), np.sin(attitude[:, 0])
+    sth = np.sin(attitude[:, 1])
+    cpsi, spsi = np.cos(attitude[:, 2]), np.sin(attitude[:, 2])
+    return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi], axis=1)
+
+
+def limits_pair(low, high) -> np.ndarray:
+    """``(2, n)`` C array of lower and upper limits."""
+    return np.ascontiguousarray(np.stack([np.asarray(low, float), np.asarray(high, float)]))
+
+
+def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_s: float) -> np.ndarray:
+    """``(3, 3)`` per-axis ``(P11, P12, P22)`` of the translational terminal cost (eq. 33e relaxed).
+
+    The paper's stability argument (eqs. 33e-f, 37-39) needs the error to vanish at the end of the
+    horizon; we relax that to the infinite-horizon LQR cost-to-go of the final error: per axis the
+    sampled double integrator ``[e, e_v]`` (period ``dt_s``, acceleration held) with the MPC's stage
+    weights ``Q = diag(q, q_velocity)`` and the move weight ``rho r`` expressed in acceleration units
+    (``u_x, u_y``: ``g du_scale``; ``U1``: ``du_scale / m``), times ``mpc.terminal_scale``.
+    """
+    from scipy.linalg import solve_discrete_are
+
+    out = np.zeros((3, 3))
+    if mpc.terminal_scale == 0:
+        return out
+    p = config.params
+    a = np.array([[1.0, dt_s], [0.0, 1.0]])
+    b = np.array([[dt_s * dt_s / 2], [dt_s]])
+    # translational inputs [U1, u_x, u_y] drive the axes (z, x, y)
+    acc_unit = {0: p.gravity_mps2 * du_scale[1], 1: p.gravity_mps2 * du_scale[2], 2: du_scale[0] / p.mass_kg}
+    r_of = {0: mpc.r_translational[1], 1: mpc.r_translational[2], 2: mpc.r_translational[0]}
+    for axis in range(3):
+        q = np.diag([mpc.q_translational[axis], max(mpc.q_velocity[axis], 1e-9)])
+        r = np.array([[mpc.rho * r_of[axis] / acc_unit[axis] ** 2 + 1e-12]])
+        pm = solve_discrete_are(a, b, q, r)
+        out[axis] = mpc.terminal_scale * np.array([pm[0, 0], pm[0, 1], pm[1, 1]])
+    return out
+
+
+HIERARCHIES: dict[str, dict[str, Any]] = {
+    "builtin": {"inner_loop": "builtin"},
+    "fast": {"inner_loop": "mpc", "rotational_hz": 20.0},
+    "paper": {"inner_loop": "mpc", "rotational_hz": 4.0, "rate_limits": "table2", "terminal_scale": 0.0},
+}
+"""Named hierarchies (module docstring): ``MPCConfig`` field values over the defaults."""
+
+
+def hierarchy_config(name: str, base: MPCConfig | None = None, **overrides: Any) -> MPCConfig:
+    """``MPCConfig`` of the named hierarchy (``HIERARCHIES``) with field ``overrides``."""
+    if name not in HIERARCHIES:
+        raise ValueError(f"unknown hierarchy {name!r}; valid: {sorted(HIERARCHIES)}")
+    valid = {f.name for f in dataclasses.fields(MPCConfig)}
+    unknown = sorted(set(overrides) - valid)
+    if unknown:
+        raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(valid)}")
+    return dataclasses.replace(base or MPCConfig(), **{**HIERARCHIES[name], **overrides})
