@@ -6,8 +6,8 @@ script (``agents.cli``).
 ``agents`` imports no controller module, torch or stable-baselines3.
 """
 
-from .base import POLICIES, Policy, PolicyBase, make_policy, policy_class
+from quad_formation_env import __version__  # one version for the distribution (pyproject reads it too)
 
-__version__ = "0.1.0"
+from .base import POLICIES, Policy, PolicyBase, make_policy, policy_class
 
 __all__ = ["POLICIES", "Policy", "PolicyBase", "__version__", "make_policy", "policy_class"]

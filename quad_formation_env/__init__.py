@@ -24,10 +24,11 @@ from .parallel_env import QuadFormationParallelEnv
 from .params import Disturbance, Limits, PlantEffects, QuadParams
 from .rewards import CRASH_REASONS, INFO_REWARD_KEYS
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
-    "ANY_N_SCENARIOS", "CRASH_REASONS", "INFO_REWARD_KEYS", "SCENARIOS", "Disturbance", "EnvConfig", "Limits", "PlantEffects", "PublicConfig", "QuadFormationParallelEnv",
+    "ANY_N_SCENARIOS", "CRASH_REASONS", "INFO_REWARD_KEYS", "SCENARIOS",
+    "Disturbance", "EnvConfig", "Limits", "PlantEffects", "PublicConfig", "QuadFormationParallelEnv",
     "QuadParams", "RewardWeights", "env", "make_config", "parallel_env", "raw_env",
 ]
 
