@@ -18,8 +18,8 @@ PACKAGES = ("quad_formation_env", "agents")
 def layer(module: str) -> int:
     if module.split(".")[0] == "quad_formation_env":
         return 0
-    if module == "agents.cli" or module.startswith("agents.cli."):
-        return 3
+    if module in ("agents.cli", "agents.__main__") or module.startswith("agents.cli."):
+        return 3  # ``agents.__main__`` (``python -m agents``) is the console script's entry point
     if module == "agents.lab" or module.startswith("agents.lab."):
         return 2
     return 1
