@@ -8,8 +8,8 @@ accelerations in the translational mode) into the env's physical units. Training
 (``quad-formation train-rl``) is ``agents.lab.rl_training``; the SB3 VecEnv adapter is
 ``agents.lab.sb3_adapter``.
 
-Weights ship as ``<name>.safetensors`` + ``<name>.json`` (``save_policy``): the policy's
-state dict and JSON metadata (algorithm, network, observation / action layout,
+Weights ship as ``<name>.safetensors`` + ``<name>.json`` (``agents.weights_io.save_policy``): the
+policy's state dict and JSON metadata (algorithm, network, observation / action layout,
 training steps, seed, package version, evaluation metrics, the file's SHA-256).
 ``load_policy`` rebuilds the SB3 policy network from the metadata and loads the tensors
 with ``safetensors`` only: nothing is unpickled (no ``torch.load``, no SB3 ``.zip``).
@@ -19,8 +19,6 @@ with ``safetensors`` only: nothing is unpickled (no ``torch.load``, no SB3 ``.zi
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +27,6 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium import spaces
-from safetensors.torch import load_file, save_file
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
@@ -40,6 +37,7 @@ from quad_formation_env.observations import ObservationLayout
 from quad_formation_env.state import ATTITUDE, RATES, VELOCITY
 
 from .base import PolicyBase
+from .weights_io import RL_FORMAT, read_policy_metadata, read_policy_tensors
 
 WEIGHTS_DIR = Path(__file__).parent / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "ppo_paper"
@@ -50,22 +48,11 @@ FEATURE_CLIP = 5.0
 
 FEATURES_VERSION = "features_v1"
 
-FORMAT = "quad-formation-rl-policy/1"
+FORMAT = RL_FORMAT
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
 # ---------------------------------------------------------------- weights files
-
-
-def _paths(prefix: str | Path) -> tuple[Path, Path]:
-    p = Path(prefix)
-    if p.suffix in (".safetensors", ".json"):
-        p = p.with_suffix("")
-    return p.with_suffix(".safetensors"), p.with_suffix(".json")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def policy_metadata(algorithm: str, policy: nn.Module, features: ObservationFeatures, scaling: ActionScaling,
@@ -89,34 +76,6 @@ def policy_metadata(algorithm: str, policy: nn.Module, features: ObservationFeat
     }
 
 
-def save_policy(policy: nn.Module, prefix: str | Path, metadata: dict[str, Any]) -> tuple[Path, Path]:
-    """Write ``policy.state_dict()`` to ``<prefix>.safetensors`` and ``metadata`` (plus tensor
-    shapes and the file's SHA-256) to ``<prefix>.json``. Returns both paths."""
-    st_path, js_path = _paths(prefix)
-    st_path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
-    save_file(state, str(st_path), metadata={"format": FORMAT})
-    meta = dict(metadata)
-    meta["tensors"] = {k: list(v.shape) for k, v in state.items()}
-    meta["sha256"] = _sha256(st_path)
-    js_path.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    return st_path, js_path
-
-
-def read_metadata(prefix: str | Path) -> dict[str, Any]:
-    """The JSON metadata of a weights prefix (``ValueError`` with the path if missing or invalid)."""
-    _, js_path = _paths(prefix)
-    if not js_path.is_file():
-        raise ValueError(f"RL policy metadata {js_path} not found (weights are <name>.safetensors + <name>.json)")
-    try:
-        meta = json.loads(js_path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"RL policy metadata {js_path} is not valid JSON: {e}") from e
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{js_path}: format {meta.get('format')!r} is not {FORMAT!r}")
-    return meta
-
-
 def build_policy(meta: dict[str, Any]) -> nn.Module:
     """A fresh SB3 policy network of the architecture ``meta`` describes (random weights)."""
     feats = meta["observation"]["features"]
@@ -138,21 +97,13 @@ def load_policy(prefix: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     """Rebuild the SB3 policy from ``<prefix>.json`` and load ``<prefix>.safetensors`` (no unpickling).
 
     Raises ``ValueError`` for a missing, corrupt (SHA-256 mismatch) or mismatching file."""
-    st_path, _ = _paths(prefix)
-    meta = read_metadata(prefix)
-    if not st_path.is_file():
-        raise ValueError(f"RL policy weights {st_path} not found")
-    if meta.get("sha256") and _sha256(st_path) != meta["sha256"]:
-        raise ValueError(f"{st_path} does not match the SHA-256 in its metadata (corrupt or replaced file)")
-    try:
-        state = load_file(str(st_path))
-    except Exception as e:  # safetensors raises its own error types
-        raise ValueError(f"cannot read {st_path} as safetensors: {e}") from e
+    meta = read_policy_metadata(prefix)
+    state = read_policy_tensors(prefix, meta)
     policy = build_policy(meta)
     try:
         policy.load_state_dict(state, strict=True)
     except RuntimeError as e:
-        raise ValueError(f"{st_path} does not fit the network described in its metadata: {e}") from e
+        raise ValueError(f"{prefix} does not fit the network described in its metadata: {e}") from e
     policy.set_training_mode(False)
     return policy, meta
 
@@ -355,7 +306,7 @@ class RLPolicy(PolicyBase):
     @classmethod
     def env_overrides(cls, weights: str | Path | None = None, **kwargs: Any) -> dict[str, Any]:
         """The action mode the policy was trained with."""
-        return {"action_mode": read_metadata(weights or DEFAULT_WEIGHTS)["action"]["mode"]}
+        return {"action_mode": read_policy_metadata(weights or DEFAULT_WEIGHTS)["action"]["mode"]}
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)

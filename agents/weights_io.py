@@ -1,10 +1,18 @@
 """Weights files of the project's models: safetensors tensors + JSON metadata + SHA-256, never pickle.
 
-Subsystem predictors (``DynamicalRNN``, ``FNNPredictor``): ``save_weights(stem, model,
+One format for every model: ``<stem>.safetensors`` (the tensors) and ``<stem>.json`` (what
+rebuilds the model, the tensor shapes and the safetensors file's SHA-256), written by
+``write_weights`` and read back by ``read_json`` + ``read_tensors`` (which check the hash
+before parsing). Two metadata schemas ride on it, both as shipped in ``agents/weights``:
+
+- the RL policies (``agents.rl``): ``format: quad-formation-rl-policy/1``, hash under
+  ``sha256``; ``save_policy`` / ``read_policy_metadata`` here, ``agents.rl.load_policy``
+  rebuilds the SB3 network;
+- the subsystem predictors (``DynamicalRNN``, ``FNNPredictor``): ``save_weights(stem, model,
 metadata)`` writes ``<stem>.safetensors`` and ``<stem>.json`` (format
 ``quad-formation/subsystem-predictor`` v1: architecture, tensor shapes, scaling stats,
 the safetensors file's SHA-256, package version, ``metadata``); ``load_weights`` checks
-all of it and rebuilds the model.
+all of it and rebuilds the model (hash under ``safetensors_sha256``).
 """
 
 from __future__ import annotations
@@ -39,16 +47,105 @@ from .rnn import (
 
 WEIGHTS_FORMAT = "quad-formation/subsystem-predictor"
 WEIGHTS_FORMAT_VERSION = 1
+RL_FORMAT = "quad-formation-rl-policy/1"
 
+
+# ---------------------------------------------------------------- the file pair
+
+
+def weight_paths(prefix: str | Path) -> tuple[Path, Path]:
+    """``(<stem>.safetensors, <stem>.json)`` for a stem given with or without either suffix."""
+    p = Path(prefix)
+    if p.suffix in (".safetensors", ".json"):
+        p = p.with_suffix("")
+    return p.with_suffix(".safetensors"), p.with_suffix(".json")
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.generic,)):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"metadata value of type {type(obj).__name__} is not JSON-serializable")
+
+
+def write_weights(prefix: str | Path, tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, Any],
+                  hash_key: str, header: dict[str, str] | None = None) -> tuple[Path, Path]:
+    """Write ``tensors`` to ``<prefix>.safetensors`` (``header``: its string metadata) and
+    ``metadata`` plus the file's SHA-256 under ``hash_key`` to ``<prefix>.json``; returns both paths."""
+    from safetensors.torch import save
+
+    st_path, js_path = weight_paths(prefix)
+    st_path.parent.mkdir(parents=True, exist_ok=True)
+    blob = save(dict(tensors), metadata=header)
+    meta = {**metadata, hash_key: hashlib.sha256(blob).hexdigest()}
+    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default)
+    st_path.write_bytes(blob)
+    js_path.write_text(text + "\n")
+    return st_path, js_path
+
+
+def read_json(js_path: Path) -> Any:
+    """The parsed metadata file (``FileNotFoundError`` if missing, ``ValueError`` if not JSON)."""
+    try:
+        return json.loads(js_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{js_path}: invalid JSON metadata ({exc})") from exc
+
+
+def read_tensors(st_path: Path, sha256: str | None, source: str) -> dict[str, torch.Tensor]:
+    """The tensors of ``st_path`` after checking its SHA-256 against ``sha256`` (recorded in
+    ``source``); ``ValueError`` for a mismatch or a file safetensors cannot parse."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    blob = st_path.read_bytes()
+    if hashlib.sha256(blob).hexdigest() != sha256:
+        raise ValueError(f"{st_path}: SHA-256 differs from the one in {source}: corrupt, truncated or replaced")
+    try:
+        return load(blob)
+    except (SafetensorError, ValueError, RuntimeError) as exc:
+        raise ValueError(f"{st_path}: cannot parse safetensors file ({exc})") from exc
+
+
+# ---------------------------------------------------------------- RL policies (agents.rl)
+
+
+def save_policy(policy: nn.Module, prefix: str | Path, metadata: dict[str, Any]) -> tuple[Path, Path]:
+    """Write ``policy.state_dict()`` to ``<prefix>.safetensors`` and ``metadata`` (plus tensor
+    shapes and the file's SHA-256) to ``<prefix>.json``. Returns both paths."""
+    state = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    meta = {**metadata, "tensors": {k: list(v.shape) for k, v in state.items()}}
+    return write_weights(prefix, state, meta, hash_key="sha256", header={"format": RL_FORMAT})
+
+
+def read_policy_metadata(prefix: str | Path) -> dict[str, Any]:
+    """The JSON metadata of an RL weights prefix (``ValueError`` with the path if missing or invalid)."""
+    _, js_path = weight_paths(prefix)
+    if not js_path.is_file():
+        raise ValueError(f"RL policy metadata {js_path} not found (weights are <name>.safetensors + <name>.json)")
+    meta = read_json(js_path)
+    if not isinstance(meta, dict) or meta.get("format") != RL_FORMAT:
+        raise ValueError(f"{js_path}: format {meta.get('format') if isinstance(meta, dict) else None!r} "
+                         f"is not {RL_FORMAT!r}")
+    return meta
+
+
+def read_policy_tensors(prefix: str | Path, meta: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The state dict of an RL weights prefix, checked against the SHA-256 in ``meta``."""
+    st_path, js_path = weight_paths(prefix)
+    if not st_path.is_file():
+        raise ValueError(f"RL policy weights {st_path} not found")
+    return read_tensors(st_path, meta.get("sha256"), js_path.name)
+
+
+# ---------------------------------------------------------------- subsystem predictors (agents.rnn)
 
 
 _RNN_CONSTANTS = {"m1": M1, "m2": M2, "delta1": DELTA1, "delta2": DELTA2, "kappa": KAPPA,
                   "output_offset": OUTPUT_OFFSET, "a_eps_per_s": A_EPS_PER_S}
-
-
-def _stem(path_stem: str | Path) -> Path:
-    p = Path(path_stem)
-    return p.with_suffix("") if p.suffix in (".safetensors", ".json") else p
 
 
 def _architecture(model: nn.Module) -> dict[str, Any]:
@@ -73,16 +170,6 @@ def _tensors(model: nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().to(torch.float64).contiguous().clone() for k, v in t.items()}
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.generic,)):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"metadata value of type {type(obj).__name__} is not JSON-serializable")
-
-
 def save_weights(path_stem: str | Path, model: nn.Module,
                  metadata: Mapping[str, Any] | None = None) -> tuple[Path, Path]:
     """Write ``<stem>.safetensors`` and ``<stem>.json``; returns both paths.
@@ -91,12 +178,7 @@ def save_weights(path_stem: str | Path, model: nn.Module,
     the safetensors file's SHA-256, the package version and ``metadata`` (e.g. the
     training data hash and metrics; must be JSON-serializable).
     """
-    from safetensors.torch import save
-
-    stem = _stem(path_stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
     tensors = _tensors(model)
-    blob = save(tensors)
     try:
         version = importlib.metadata.version("quad-formation")
     except importlib.metadata.PackageNotFoundError:
@@ -107,14 +189,10 @@ def save_weights(path_stem: str | Path, model: nn.Module,
         "scaling": {"x_scale": tensors["x_scale"].tolist(), "v_scale": tensors["v_scale"].tolist(),
                     "v_mean": tensors["v_mean"].tolist(),
                     "frame": "anchored at the initial outputs", "position_time_s": POSITION_TIME_S},
-        "safetensors_sha256": hashlib.sha256(blob).hexdigest(), "package_version": version,
+        "package_version": version,
         "metadata": dict(metadata or {}),
     }
-    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default)
-    st_path, js_path = stem.with_suffix(".safetensors"), stem.with_suffix(".json")
-    st_path.write_bytes(blob)
-    js_path.write_text(text + "\n")
-    return st_path, js_path
+    return write_weights(path_stem, tensors, meta, hash_key="safetensors_sha256")
 
 
 def _expected_shapes(arch: Mapping[str, Any]) -> dict[str, list[int]]:
@@ -140,15 +218,8 @@ def load_weights(path_stem: str | Path, architecture: str | None = None,
     its recorded hash, or tensor names/shapes/values are inconsistent.
     ``FileNotFoundError`` if a file is missing.
     """
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
-    stem = _stem(path_stem)
-    st_path, js_path = stem.with_suffix(".safetensors"), stem.with_suffix(".json")
-    try:
-        meta = json.loads(js_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{js_path}: invalid JSON metadata ({exc})") from exc
+    st_path, js_path = weight_paths(path_stem)
+    meta = read_json(js_path)
     if not isinstance(meta, dict) or meta.get("format") != WEIGHTS_FORMAT:
         raise ValueError(f"{js_path}: not a {WEIGHTS_FORMAT} metadata file")
     if meta.get("format_version") != WEIGHTS_FORMAT_VERSION:
@@ -167,13 +238,7 @@ def load_weights(path_stem: str | Path, architecture: str | None = None,
                          f"differ from this code's {_RNN_CONSTANTS}, 'midpoint'")
     if meta.get("tensors") != expected:
         raise ValueError(f"{js_path}: tensor shapes {meta.get('tensors')} do not match the architecture {expected}")
-    blob = st_path.read_bytes()
-    if hashlib.sha256(blob).hexdigest() != meta.get("safetensors_sha256"):
-        raise ValueError(f"{st_path}: SHA-256 differs from the one in {js_path.name}: corrupt, truncated or replaced")
-    try:
-        tensors = load(blob)
-    except (SafetensorError, ValueError, RuntimeError) as exc:
-        raise ValueError(f"{st_path}: cannot parse safetensors file ({exc})") from exc
+    tensors = read_tensors(st_path, meta.get("safetensors_sha256"), js_path.name)
     if {k: list(v.shape) for k, v in tensors.items()} != expected:
         raise ValueError(f"{st_path}: tensors {sorted(tensors)} do not match the metadata {sorted(expected)}")
     arrays = {k: v.to(torch.float64).numpy() for k, v in tensors.items()}

@@ -9,7 +9,7 @@ cost_cap`` with early termination beyond the cap (``SwarmVecEnv``), scaled by SB
 return std (``VecNormalize(norm_obs=False)``), an optional behaviour-cloning warm start of
 the PPO actor from a PD law (``pretrain_actor``), TensorBoard logging when ``tensorboard``
 is installed (extra ``rl``), a tqdm progress bar, periodic evaluation through
-``agents.lab.evaluation`` and safetensors checkpoints (``agents.rl.save_policy``). Step
+``agents.lab.evaluation`` and safetensors checkpoints (``agents.weights_io.save_policy``). Step
 counts are agent-steps (one quad, one control step).
 
 Why this recipe: with the env's raw reward (unbounded squared errors) and a random start,
@@ -35,7 +35,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.rl import ACTIVATIONS, RLPolicy, policy_metadata, save_policy
+from agents.rl import ACTIVATIONS, RLPolicy, policy_metadata
+from agents.weights_io import save_policy
 from quad_formation_env.config import PublicConfig
 
 from .sb3_adapter import EveryCallback, ProgressBarCallback, SwarmVecEnv

@@ -19,8 +19,8 @@ from agents.rl import (
     RLPolicy,
     load_policy,
     policy_metadata,
-    save_policy,
 )
+from agents.weights_io import save_policy
 
 
 def test_slots_are_single_env_quads_seeded_s_plus_m():
