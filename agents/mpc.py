@@ -11,7 +11,7 @@ The multi-rate hierarchy (``agents.mpc_settings``: ``MPCConfig.inner_loop``, ``H
    - ``inner_loop="builtin"`` (default, hierarchy "builtin"): the env's built-in attitude loop at
      the physics rate (``translational`` action mode); the MPC outputs ``[U1, u_x, u_y]``.
    - ``inner_loop="mpc"``: ``phi_r, theta_r`` from eq. (1) inverted with ``psi_r``
-     (``attitude.tilt_from_translational``) for the planned tilts; a **rotational DE-MPC**
+     (``dynamics.tilt_from_translational``) for the planned tilts; a **rotational DE-MPC**
      (eqs. 12a, 15) at ``rotational_hz`` (hierarchy "fast": 20 Hz, H_p 5, H_u 2, NP 20, NC 15,
      warm started every period) tracks them with ``[U2, U3, U4]``. The env runs at that rate;
      the translational MPC solves every ``rotational_hz / translational_hz`` steps and its ``U1``
@@ -82,10 +82,11 @@ from typing import Any
 import numpy as np
 
 from quad_formation_env import dynamics
-from quad_formation_env.attitude import AttitudeGains, attitude_torques, tilt_from_translational
+from quad_formation_env.attitude import attitude_torques
 from quad_formation_env.config import PublicConfig
 from quad_formation_env.observations import ObservationLayout, neighbor_indices
-from quad_formation_env.state import POSITION, ROTATIONAL, TRANSLATIONAL, VELOCITY
+from quad_formation_env.params import AttitudeGains
+from quad_formation_env.state import ATTITUDE, POSITION, ROTATIONAL, TRANSLATIONAL, VELOCITY
 
 from . import de  # noqa: F401 -- tests patch agents.mpc.de.minimize
 from .base import PolicyBase
@@ -98,7 +99,6 @@ from .mpc_settings import (
     hierarchy_config,
     limits_pair,
     lqr_terminal,
-    measured_tilt,
     move_scale,
 )
 from .mpc_solver import SUBSYSTEM_NAMES, SubsystemMPC
@@ -360,7 +360,7 @@ class ConventionalMPC(PolicyBase):
         comp = solver.compensation(idx, x_z)
         nb_pos, coll, comm = self._neighbours(idx, obs, pos, vel)
         lag = np.zeros((len(idx), 3))
-        lag[:, 1:] = measured_tilt(state[:, [6, 8, 10]])
+        lag[:, 1:] = dynamics.thrust_direction(state[:, ATTITUDE])[:, :2]
         plan, info = solver.solve(idx, x_z, lag, ref_z, comp, nb_pos, coll, comm, self.rng)
         if info["bad"].any():
             plan[info["bad"]] = self._fallback_translational(idx[info["bad"]], plan[info["bad"]])
@@ -439,7 +439,8 @@ class ConventionalMPC(PolicyBase):
         """``(n, K, 3)`` ``[phi_r, theta_r, psi_r]`` of the planned tilts ``plan_z (n, K, 3)`` (eq. 1 inverted)."""
         u = np.ascontiguousarray(plan_z)
         psi = np.full(u.shape[:2], self.psi_r)
-        phi, theta = tilt_from_translational(np.ascontiguousarray(u[..., 1]), np.ascontiguousarray(u[..., 2]), psi)
+        phi, theta = dynamics.tilt_from_translational(np.ascontiguousarray(u[..., 1]), np.ascontiguousarray(u[..., 2]),
+                                                      psi)
         return np.stack([phi, theta, psi], axis=-1)
 
 
@@ -458,4 +459,4 @@ class PaperMPC(ConventionalMPC):
 
 
 __all__ = ["MPCConfig", "ConventionalMPC", "HierarchicalMPC", "PaperMPC", "FALLBACKS", "TILT_LAGS", "HIERARCHIES",
-           "move_scale", "measured_tilt"]
+           "move_scale"]

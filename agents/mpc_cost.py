@@ -52,6 +52,7 @@ import numpy as np
 from numba import njit
 
 from quad_formation_env import dynamics
+from quad_formation_env.state import wrap_angle_nb
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -135,7 +136,7 @@ def candidate_cost(kind, cand, u_prev, ref, comp, pred, nb_pos, coll, comm, w, x
         e1 = y1 - ref[j, 2]
         e2 = y2 - ref[j, 4]
         if w[W_WRAP] != 0.0:
-            e2 = (e2 + math.pi) % (2.0 * math.pi) - math.pi
+            e2 = wrap_angle_nb(e2)
         track += w[W_Q] * e0 * e0 + w[W_Q + 2] * e1 * e1 + w[W_Q + 4] * e2 * e2
         if check_v:
             for s in range(1, 6, 2):

@@ -233,14 +233,6 @@ def move_scale(config: PublicConfig, max_tilt_rad: float, translational_dt_s: fl
     return trans, rot
 
 
-def measured_tilt(attitude: np.ndarray) -> np.ndarray:
-    """``(n, 2)`` intermediate inputs ``(u_x, u_y)`` of eq. (1) for attitudes ``(n, 3)`` [rad]."""
-    cphi, sphi = np.cos(attitude[:, 0]), np.sin(attitude[:, 0])
-    sth = np.sin(attitude[:, 1])
-    cpsi, spsi = np.cos(attitude[:, 2]), np.sin(attitude[:, 2])
-    return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi], axis=1)
-
-
 def limits_pair(low, high) -> np.ndarray:
     """``(2, n)`` C array of lower and upper limits."""
     return np.ascontiguousarray(np.stack([np.asarray(low, float), np.asarray(high, float)]))

@@ -11,12 +11,10 @@ rotational one (eqs. 12, 15) differ only in their settings vector, limits and pe
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from quad_formation_env import dynamics
-from quad_formation_env.state import SUB_OUTPUT
+from quad_formation_env.state import SUB_OUTPUT, wrap_angle
 
 from . import de
 from .mpc_cost import SubsystemCost
@@ -79,7 +77,7 @@ class SubsystemMPC:
         """Eq. (10): ``E (y(k) - y_m(k | k-1))`` per live agent, ``(n, 3)``; zero before the first solve."""
         err = x[:, SUB_OUTPUT] - self.pred_y[idx]
         if self.kind == ROT:
-            err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
+            err[:, 2] = wrap_angle(err[:, 2])
         return np.where(self.has_prev[idx, None], self.comp_gain * err, 0.0)
 
     def observe(self, idx: np.ndarray, x: np.ndarray) -> None:

@@ -11,7 +11,7 @@ Algorithm, per agent and control step (``dt = config.control_dt_s``, 0.25 s in t
    (altitude has priority). ``U1 = |f|``, ``u_x = f_x / U1``, ``u_y = f_y / U1`` (eq. 1).
 3. ``TranslationalPID`` stops here and outputs ``[U1, u_x, u_y]``; the env's built-in
    attitude loop (``quad_formation_env.attitude``) closes the inner loop at the physics rate.
-4. ``CascadedPID``: eq. (1) inverted with ``psi_r`` (``attitude.tilt_from_translational``)
+4. ``CascadedPID``: eq. (1) inverted with ``psi_r`` (``dynamics.tilt_from_translational``)
    gives ``phi_c, theta_c``; an **attitude PID** on ``(phi_c, theta_c, psi_r)`` gives
    ``U2..U4``. It reuses ``attitude.attitude_torques`` (PD in angular-acceleration units,
    scaled by the nominal inertia and clipped to Table 2) with the integral folded into the
@@ -79,10 +79,12 @@ from typing import Any
 
 import numpy as np
 
-from quad_formation_env.attitude import AttitudeGains, attitude_torques, tilt_from_translational
+from quad_formation_env.attitude import attitude_torques
 from quad_formation_env.config import PublicConfig
+from quad_formation_env.dynamics import tilt_from_translational, translational_inputs
 from quad_formation_env.observations import ObservationLayout
-from quad_formation_env.state import ATTITUDE, POSITION, VELOCITY
+from quad_formation_env.params import AttitudeGains
+from quad_formation_env.state import ATTITUDE, POSITION, VELOCITY, wrap_angle
 
 from .base import PolicyBase
 
@@ -210,8 +212,7 @@ def thrust_command(
     h_max = np.minimum(fz * math.tan(gains.max_tilt_rad), np.sqrt(np.maximum(u1_max_n**2 - fz**2, 0.0)))
     scale = np.where(h > h_max, h_max / np.maximum(h, 1e-12), 1.0)
     fh = fh * scale[:, None]
-    u1 = np.sqrt(fz**2 + np.sum(fh**2, axis=1))
-    u_trans = np.column_stack([u1, fh / u1[:, None]])
+    u_trans = translational_inputs(np.column_stack([fh, fz]))
     achieved = np.column_stack([fh, fz]) / mass_kg - np.array([0.0, 0.0, g])
     return u_trans, achieved
 
@@ -257,7 +258,7 @@ def attitude_pid(
     pd = AttitudeGains(kp=gains.kp, kd=gains.kd, max_rate_radps=None)  # the clamp is applied here
     angle = state[:, ATTITUDE]
     e = attitude_cmd_rad - angle
-    e[:, 2] = (e[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    e[:, 2] = wrap_angle(e[:, 2])
     e_used = e
     if gains.max_rate_radps is not None:
         bound = gains.max_rate_radps * np.asarray(gains.kd) / kp

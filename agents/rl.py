@@ -33,8 +33,9 @@ from torch import nn
 
 from quad_formation_env.config import PublicConfig
 from quad_formation_env.core import action_bounds
+from quad_formation_env.dynamics import translational_inputs
 from quad_formation_env.observations import ObservationLayout
-from quad_formation_env.state import ATTITUDE, RATES, VELOCITY
+from quad_formation_env.state import ATTITUDE, RATES, VELOCITY, wrap_angle
 
 from .base import PolicyBase
 from .weights_io import RL_FORMAT, read_policy_metadata, read_policy_tensors
@@ -162,7 +163,7 @@ class ObservationFeatures:
         err = lay.get(obs, "position_error")
         att_ref = lay.get(obs, "attitude_ref")
         att = state[..., ATTITUDE].copy()
-        att[..., 2] = (att[..., 2] - att_ref[..., 2] + math.pi) % (2 * math.pi) - math.pi
+        att[..., 2] = wrap_angle(att[..., 2] - att_ref[..., 2])
         vel = state[..., VELOCITY]
         preview = lay.get(obs, "preview") - err[..., None, :]
         parts = [
@@ -251,11 +252,8 @@ class ActionScaling:
             return np.clip(np.asarray(self.center) + np.asarray(self.half_range) * a, self.low, self.high)
         f = self.mass_kg * (a * np.asarray(self.acc_scale_mps2))
         f[..., 2] += self.mass_kg * self.gravity_mps2
-        u1 = np.linalg.norm(f, axis=-1)
-        out = np.empty(a.shape)
-        out[..., 0] = np.clip(u1, self.low[0], self.high[0])
-        out[..., 1] = f[..., 0] / u1
-        out[..., 2] = f[..., 1] / u1
+        out = translational_inputs(f)
+        out[..., 0] = np.clip(out[..., 0], self.low[0], self.high[0])
         return out
 
 

@@ -63,6 +63,8 @@ import torch
 from numba import njit
 from torch import nn
 
+from quad_formation_env.dynamics import vertical_input
+
 M1, M2, DELTA1, DELTA2, KAPPA = 0.5, 1.3, 0.1, 0.1, 0.4
 """Sigmoid constants of eq. (21), paper section 4.1."""
 N_NEURONS, N_INPUTS = 6, 3
@@ -101,7 +103,7 @@ def input_map_np(subsystem: str, u: np.ndarray) -> np.ndarray:
     u = np.asarray(u, dtype=np.float64)
     if subsystem == "rotational":
         return u
-    uz = np.sqrt(np.maximum(1.0 - u[..., 1] ** 2 - u[..., 2] ** 2, 0.0))
+    uz = vertical_input(u[..., 1], u[..., 2])
     return u[..., :1] * np.stack([u[..., 1], u[..., 2], uz], axis=-1)
 
 

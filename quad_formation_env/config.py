@@ -15,9 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .attitude import AttitudeGains
 from .formation import FORMATIONS, Formation, paper_square, unreachable_at_start
-from .params import Disturbance, Limits, PlantEffects, QuadParams
+from .params import AttitudeGains, Disturbance, Limits, PlantEffects, QuadParams
 from .trajectories import Helix, Trajectory, make_trajectory
 
 ACTION_MODES = ("thrust_torque", "translational")

@@ -33,12 +33,59 @@ import numpy as np
 from numba import njit
 
 from .params import P_ARM, P_B, P_D, P_G, P_IXX, P_IYY, P_IZZ, P_JR, P_MASS, PlantEffects, QuadParams, pack
-from .state import INPUT_DIM, STATE_DIM
+from .state import INPUT_DIM, PHI, PSI, STATE_DIM, THETA
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 TRANSLATIONAL_KIND = 0
 ROTATIONAL_KIND = 1
+
+
+# ---------------------------------------------------------------- eq. (1): attitude <-> intermediate inputs
+
+
+def thrust_direction(attitude_rad: np.ndarray) -> np.ndarray:
+    """Eq. (1): ``(u_x, u_y, u_z) (..., 3)``, the unit thrust direction, for Euler angles
+    ``(phi, theta, psi) (..., 3)`` [rad] (numpy; ``thrust_direction_nb`` is its compiled twin)."""
+    att = np.asarray(attitude_rad, dtype=np.float64)
+    cphi, sphi = np.cos(att[..., 0]), np.sin(att[..., 0])
+    cth, sth = np.cos(att[..., 1]), np.sin(att[..., 1])
+    cpsi, spsi = np.cos(att[..., 2]), np.sin(att[..., 2])
+    return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth], axis=-1)
+
+
+@njit(**_JIT)
+def thrust_direction_nb(phi, theta, psi):
+    """Compiled twin of ``thrust_direction`` for one quad: ``(u_x, u_y, u_z)`` from scalar angles."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    return cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth
+
+
+@njit(**_JIT)
+def vertical_input(ux, uy):
+    """``u_z = cphi ctheta = sqrt(1 - u_x^2 - u_y^2)`` (eq. 1, tilt below pi/2); scalars or arrays,
+    from numpy and from compiled code."""
+    return np.sqrt(np.maximum(1.0 - ux * ux - uy * uy, 0.0))
+
+
+@njit(**_JIT)
+def tilt_from_translational(ux, uy, psi_r):
+    """Eq. (1) inverted: ``(phi_r, theta_r)`` [rad] for intermediate inputs and yaw (scalars or arrays).
+
+    ``sphi = u_x spsi - u_y cpsi``, ``cphi stheta = u_x cpsi + u_y spsi``, ``cphi ctheta = u_z``."""
+    sphi = np.minimum(np.maximum(ux * np.sin(psi_r) - uy * np.cos(psi_r), -1.0), 1.0)
+    cphi_sth = ux * np.cos(psi_r) + uy * np.sin(psi_r)
+    return np.arcsin(sphi), np.arctan2(cphi_sth, vertical_input(ux, uy))
+
+
+def translational_inputs(thrust_vector_n: np.ndarray) -> np.ndarray:
+    """``[U1, u_x, u_y] (..., 3)`` for a thrust vector ``f (..., 3)`` [N] (earth frame):
+    ``U1 = |f|``, ``(u_x, u_y) = (f_x, f_y) / |f|`` (eq. 1 read backwards)."""
+    f = np.asarray(thrust_vector_n, dtype=np.float64)
+    u1 = np.sqrt((f[..., 0] ** 2 + f[..., 1] ** 2) + f[..., 2] ** 2)
+    return np.stack([u1, f[..., 0] / u1, f[..., 1] / u1], axis=-1)
 
 
 # ---------------------------------------------------------------- compiled core
@@ -86,12 +133,8 @@ def rotational_deriv_nb(xe, xo, u2, u3, u4, omega_r, p, out, oo):
 @njit(**_JIT)
 def full_deriv_nb(s, u, p, wind, out):
     """d/dt state for one quad; s (12,), u (4,), wind (3,), out (12,) in place."""
-    cphi, sphi = math.cos(s[6]), math.sin(s[6])
-    cth, sth = math.cos(s[8]), math.sin(s[8])
-    cpsi, spsi = math.cos(s[10]), math.sin(s[10])
-    ux = cphi * sth * cpsi + sphi * spsi
-    uy = cphi * sth * spsi - sphi * cpsi
-    translational_deriv_nb(s, 0, u[0], ux, uy, cphi * cth, p, wind, out, 0)
+    ux, uy, uz = thrust_direction_nb(s[PHI], s[THETA], s[PSI])
+    translational_deriv_nb(s, 0, u[0], ux, uy, uz, p, wind, out, 0)
     omega_r = rotor_speed_sum_nb(u[0], u[1], u[2], u[3], p) if p[P_JR] != 0.0 else 0.0
     rotational_deriv_nb(s, 6, u[1], u[2], u[3], omega_r, p, out, 6)
 
@@ -146,8 +189,7 @@ def subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, out):
     Rotational: ``us = [U2, U3, U4]`` with the rotor speed sum ``omega_r`` held.
     """
     if kind == TRANSLATIONAL_KIND:
-        uz = math.sqrt(max(1.0 - us[1] * us[1] - us[2] * us[2], 0.0))
-        translational_deriv_nb(xs, 0, us[0], us[1], us[2], uz, p, wind, out, 0)
+        translational_deriv_nb(xs, 0, us[0], us[1], us[2], vertical_input(us[1], us[2]), p, wind, out, 0)
     else:
         rotational_deriv_nb(xs, 0, us[0], us[1], us[2], omega_r, p, out, 0)
 

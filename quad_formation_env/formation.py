@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .attitude import tilt_from_translational
+from .dynamics import tilt_from_translational
 from .params import GRAVITY_MPS2
 
 

@@ -46,7 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from .params import Limits
-from .state import ATTITUDE, PHI, POSITION, PSI, RATES, THETA
+from .rewards import violation_count
+from .state import ATTITUDE, POSITION
 
 _ARRAYS = ("times_s", "states", "actions", "ref_positions", "path_positions", "attitude_refs", "rewards", "crashed",
            "adjacency", "compute_time_s", "done_steps")
@@ -282,11 +283,7 @@ def compute_metrics(record: EpisodeRecord, grid_hz: float = 4.0) -> dict[str, fl
         graph = np.asarray(record.adjacency, bool)[iu, ju]
         out["comm_losses"] = int(np.sum(pair_live & graph & (d > record.d_com_m)))
         lim = record.limits
-        viol = (
-            (np.abs(s_all[..., [PHI, THETA]]) > lim.roll_pitch_rad).sum(-1)
-            + (np.abs(s_all[..., PSI]) > lim.yaw_rad)
-            + (np.abs(s_all[..., RATES]) > lim.rate_radps).sum(-1)
-        )
+        viol = violation_count(s_all, lim)
         out["violations"] = int(np.sum(viol * live_g))
         out["rate_samples"] = int(3 * np.sum(live_g))
     out["crashes"] = int(np.sum(record.crashed))

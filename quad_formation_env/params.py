@@ -229,3 +229,40 @@ def pack(params: QuadParams, effects: PlantEffects | None = None) -> np.ndarray:
     v[P_KR] = e.rotational_drag_nmsprad
     v[P_JR] = e.rotor_inertia_kgm2
     return v
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """PD gains of the attitude loop (angular-acceleration units, scaled by the nominal
+    inertia into torques): ``alpha = kp (ref - angle) - kd rate``.
+
+    Defaults: natural frequency 10 rad/s, critically damped, for roll and pitch; 7.1 rad/s
+    (damping 1.06) for yaw. Tuned with ``TranslationalPID`` on the paper scenario, seeds 100-102
+    (never the evaluation seeds 0-9): natural frequencies 4-12 rad/s x damping 0.7 / 1 x outer
+    gains; IAE falls from 14.7 (the first release's 4 rad/s) to 1.55 at 10 rad/s with 102 of
+    3000 rate samples beyond Table 2; 12 rad/s gains < 0.1 IAE for ~25 % more violations, and
+    damping 0.7 trades lower IAE for 2-3x the violations. The torques saturate at Table 2 for
+    tilt errors above ~0.12 rad. ``max_tilt_rad`` caps the commanded tilt.
+    """
+
+    kp: tuple[float, float, float] = (100.0, 100.0, 50.0)
+    kd: tuple[float, float, float] = (20.0, 20.0, 15.0)
+    max_tilt_rad: float = 0.6
+    max_rate_radps: float | None = None
+    """If set, each angle error is clamped to ``max_rate kd / kp`` so the PD's implied rate setpoint
+    ``(kp / kd) e`` stays within it (a P-angle / PD-rate cascade with a saturated rate setpoint)."""
+
+    def __post_init__(self) -> None:
+        if min(self.kp) < 0 or min(self.kd) < 0 or not 0 < self.max_tilt_rad < math.pi / 2:
+            raise ValueError("AttitudeGains need kp, kd >= 0 and 0 < max_tilt_rad < pi/2")
+        if self.max_rate_radps is not None and not self.max_rate_radps > 0:
+            raise ValueError(f"AttitudeGains.max_rate_radps must be > 0 or None, got {self.max_rate_radps}")
+
+    def vector(self) -> np.ndarray:
+        """(10,) [kp_phi, kp_theta, kp_psi, kd_phi, kd_theta, kd_psi, max_tilt, error bound x 3 (inf: none)]."""
+        kp, kd = np.asarray(self.kp, float), np.asarray(self.kd, float)
+        if self.max_rate_radps is None:
+            bound = np.full(3, np.inf)
+        else:
+            bound = np.where(kp > 0, self.max_rate_radps * kd / np.maximum(kp, 1e-300), np.inf)
+        return np.array([*kp, *kd, self.max_tilt_rad, *bound])

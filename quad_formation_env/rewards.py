@@ -44,7 +44,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .state import PHI, PHIDOT, PSI, PSIDOT, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, Y, Z
+from .state import PHI, PHIDOT, PSI, PSIDOT, RATES, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, Y, Z
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -160,6 +160,29 @@ def pair_terms_nb(states, alive, reasons, adjacency, settings, raw, counts):
                 counts[i, C_COMM_LOSSES] += 1
 
 
+def violation_count(states: np.ndarray, limits) -> np.ndarray:
+    """Table 2 state-constraint components violated, ``(...,)`` int in 0..6, for ``states (..., 12)``:
+    ``|phi|, |theta| > roll_pitch_rad``, ``|psi| > yaw_rad``, each ``|rate| > rate_radps``
+    (``limits``: ``params.Limits``). Numpy; ``violation_count_nb`` is its compiled twin."""
+    s = np.asarray(states)
+    return ((np.abs(s[..., [PHI, THETA]]) > limits.roll_pitch_rad).sum(-1)
+            + (np.abs(s[..., PSI]) > limits.yaw_rad)
+            + (np.abs(s[..., RATES]) > limits.rate_radps).sum(-1))
+
+
+@njit(**_JIT)
+def violation_count_nb(s, roll_pitch_rad, yaw_rad, rate_radps):
+    """Compiled twin of ``violation_count`` for one state ``s (12,)``."""
+    v = 0
+    v += abs(s[PHI]) > roll_pitch_rad
+    v += abs(s[THETA]) > roll_pitch_rad
+    v += abs(s[PSI]) > yaw_rad
+    v += abs(s[PHIDOT]) > rate_radps
+    v += abs(s[THETADOT]) > rate_radps
+    v += abs(s[PSIDOT]) > rate_radps
+    return v
+
+
 @njit(**_JIT)
 def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_range, settings, raw, counts):
     """Tracking, action-change and violation raw terms of one quad.
@@ -173,14 +196,7 @@ def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_r
     du = 0.0
     for j in range(action.shape[0]):
         du += ((action[j] - prev_action[j]) * inv_half_range[j]) ** 2
-    lim, yaw, rate = settings[S_ROLL_PITCH], settings[S_YAW], settings[S_RATE]
-    v = 0
-    v += abs(s[PHI]) > lim
-    v += abs(s[THETA]) > lim
-    v += abs(s[PSI]) > yaw
-    v += abs(s[PHIDOT]) > rate
-    v += abs(s[THETADOT]) > rate
-    v += abs(s[PSIDOT]) > rate
+    v = violation_count_nb(s, settings[S_ROLL_PITCH], settings[S_YAW], settings[S_RATE])
     raw[T_POSITION] = ep
     raw[T_VELOCITY] = ev
     raw[T_ATTITUDE] = ea

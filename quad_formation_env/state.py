@@ -7,7 +7,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 STATE_DIM = 12
 INPUT_DIM = 4
@@ -38,6 +41,15 @@ TORQUES = slice(1, 4)
 
 STATE_NAMES = ("x", "xdot", "y", "ydot", "z", "zdot", "phi", "phidot", "theta", "thetadot", "psi", "psidot")
 INPUT_NAMES = ("U1", "U2", "U3", "U4")
+
+
+def wrap_angle(angle_rad):
+    """``angle`` wrapped into ``[-pi, pi)`` [rad], scalars or arrays (numpy; ``wrap_angle_nb`` is
+    the same function compiled for numba kernels)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+wrap_angle_nb = njit(cache=True, nogil=True, error_model="numpy")(wrap_angle)
 
 
 def position(state: np.ndarray) -> np.ndarray:

@@ -14,8 +14,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
-import platform
 import sys
 from pathlib import Path
 
@@ -35,22 +33,11 @@ def _load(name: str):
 
 
 def machine() -> dict:
-    """What the figures were measured on (these machines are shared: the load matters)."""
-    import numpy as np
+    """What the figures were measured on (these machines are shared: the load matters):
+    ``agents.lab.provenance.environment_info``, the same record the studies keep."""
+    from agents.lab.provenance import environment_info
 
-    info = {
-        "python": platform.python_version(), "platform": platform.platform(), "processor": platform.processor(),
-        "cpu_count": os.cpu_count(), "numpy": np.__version__,
-    }
-    try:
-        import numba
-
-        info["numba"] = numba.__version__
-    except ImportError:
-        pass
-    if hasattr(os, "getloadavg"):
-        info["load_average_1min"] = os.getloadavg()[0]
-    return info
+    return environment_info()
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:

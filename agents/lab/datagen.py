@@ -71,7 +71,8 @@ from quad_formation_env import dynamics
 from quad_formation_env.config import make_config
 from quad_formation_env.formation import Formation
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
-from quad_formation_env.state import ATTITUDE, PHI, PSI, RATES, ROTATIONAL, THETA, TRANSLATIONAL, U1
+from quad_formation_env.rewards import violation_count
+from quad_formation_env.state import ATTITUDE, ROTATIONAL, TRANSLATIONAL, U1
 
 from .evaluation import jsonable, progress_bar, run_episode
 
@@ -170,10 +171,8 @@ def random_steps(rng: np.random.Generator, duration_s: float, cfg: DataConfig, s
 
 def eq1_inputs(u1_n: np.ndarray, attitude_rad: np.ndarray) -> np.ndarray:
     """``[U1, u_x, u_y] (..., 3)`` from thrust ``(...,)`` and attitude ``(..., 3)`` via eq. (1)."""
-    phi, theta, psi = attitude_rad[..., 0], attitude_rad[..., 1], attitude_rad[..., 2]
-    ux = np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi)
-    uy = np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi)
-    return np.stack([u1_n, ux, uy], -1)
+    direction = dynamics.thrust_direction(attitude_rad)
+    return np.stack([u1_n, direction[..., 0], direction[..., 1]], -1)
 
 
 def split_assignment(n: int, fractions: tuple[float, float, float], rng: np.random.Generator) -> np.ndarray:
@@ -212,12 +211,6 @@ def _fly(env_cfg, gains: str, seed: int) -> dict[str, np.ndarray] | None:
         return None
     rec = result.record
     return {"states": rec.states[:, 0], "applied": rec.actions[:, 0], "commands": np.array(commands)}
-
-
-def _in_limits(states: np.ndarray, limits) -> np.ndarray:
-    ok = np.all(np.abs(states[..., [PHI, THETA]]) <= limits.roll_pitch_rad, -1)
-    ok &= np.abs(states[..., PSI]) <= limits.yaw_rad
-    return ok & np.all(np.abs(states[..., RATES]) <= limits.rate_radps, -1)
 
 
 def one_step_rmse(states: np.ndarray, inputs: np.ndarray, params, dt_s: float, n_substeps: int) -> float:
@@ -267,7 +260,7 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
         "rotational_states": states[..., ROTATIONAL],
         "rotational_inputs": applied[..., 1:4],
         "translational_commands": np.stack([r["commands"] for r in episodes]),
-        "state_in_limits": _in_limits(states, env_cfg.limits),
+        "state_in_limits": violation_count(states, env_cfg.limits) == 0,
         "split": split_assignment(cfg.n_episodes, cfg.split_fractions, np.random.default_rng(split_seq)),
         "times_s": np.arange(n_steps + 1) / env_cfg.control_hz,
         "psi_ref_rad": np.array(psis),

@@ -19,7 +19,7 @@ from agents.lab.datagen import (
     save,
     split_assignment,
 )
-from quad_formation_env.attitude import tilt_from_translational
+from quad_formation_env.dynamics import tilt_from_translational
 from quad_formation_env.params import Limits
 
 SMALL = DataConfig(n_episodes=3, episode_s=12.0, hold_s=(5.0, 6.0))

@@ -19,7 +19,7 @@ from agents.pid import (
     thrust_command,
 )
 from quad_formation_env import make_config
-from quad_formation_env.attitude import tilt_from_translational
+from quad_formation_env.dynamics import tilt_from_translational
 from quad_formation_env.observations import OBS_BOUND, ObservationLayout
 from quad_formation_env.state import ATTITUDE, POSITION
 
