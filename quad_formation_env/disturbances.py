@@ -27,6 +27,21 @@ def noise_scale(disturbance: Disturbance, substep_s: float) -> np.ndarray:
     return np.repeat([disturbance.translational_mps * root, disturbance.rotational_radps * root], 3)
 
 
+def white_noise_rms(sigma: float, period_s: float, dt_s: float, n_substeps: int, horizon: int) -> np.ndarray:
+    """``(horizon, 2)`` RMS effect of the white noise ``j = 1 .. horizon`` control periods ahead:
+    ``[:, 0]`` on the integrated output (position or angle), ``[:, 1]`` on the velocity.
+
+    One increment of variance ``sigma^2 h / period_s`` is added to the velocity after each physics
+    substep ``h = dt_s / n_substeps`` (``DisturbanceProcess``); ``N = j n_substeps`` substeps ahead the
+    velocity has variance ``sigma^2 N h / period_s`` and the output ``sigma^2 h^3 / period_s sum_{m<N} m^2``
+    (``-> sigma^2 t^3 / (3 period_s)``). The floor under which no causal prediction of the plant can go.
+    """
+    h = dt_s / n_substeps
+    n = n_substeps * np.arange(1, horizon + 1)
+    var_rate = sigma**2 / period_s
+    return np.column_stack([np.sqrt(var_rate * h**3 * (n - 1) * n * (2 * n - 1) / 6.0), np.sqrt(var_rate * h * n)])
+
+
 class DisturbanceProcess:
     """Draws velocity increments and wind for ``batch_shape`` swarms of ``n_quads``.
 

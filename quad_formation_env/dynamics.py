@@ -218,10 +218,9 @@ def subsystem_rk4_nb(kind, xs, us, p, h, omega_r, wind, out, k):
 
 
 @njit(**_JIT)
-def _sub_rollout_kernel(kind, x0, useq, p, h, n_sub, omega_r, out):
+def _sub_rollout_kernel(kind, x0, useq, p, h, n_sub, omega_r, wind, out):
     k = np.empty((5, 6))
     x = np.empty(6)
-    wind = np.zeros(3)
     for b in range(x0.shape[0]):
         x[:] = x0[b]
         for t in range(useq.shape[1]):
@@ -314,7 +313,7 @@ def rk4_step(state, u, h_s, params, effects=None, wind_mps=None) -> np.ndarray:
     return step(state, u, params, h_s, 1, effects, wind_mps)
 
 
-def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r):
+def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_mps=None):
     x0 = np.asarray(x0, dtype=np.float64)
     u_seq = np.asarray(u_seq, dtype=np.float64)
     if x0.shape[-1] != 6 or u_seq.shape[-1] != 3 or u_seq.ndim < 2:
@@ -325,14 +324,16 @@ def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r):
     us = np.ascontiguousarray(np.broadcast_to(u_seq, batch + (horizon, 3))).reshape(n, horizon, 3)
     out = np.empty((n, horizon, 6))
     p = _packed(params, None)
-    _sub_rollout_kernel(kind, _flat(x0, batch, 6), us, p, dt_s / n_substeps, n_substeps, omega_r, out)
+    w = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=np.float64).reshape(3)
+    _sub_rollout_kernel(kind, _flat(x0, batch, 6), us, p, dt_s / n_substeps, n_substeps, omega_r, w, out)
     return out.reshape(batch + (horizon, 6))
 
 
-def translational_rollout(x0, u_seq, params, dt_s: float, n_substeps: int = 1) -> np.ndarray:
+def translational_rollout(x0, u_seq, params, dt_s: float, n_substeps: int = 1, wind_mps=None) -> np.ndarray:
     """Predict x^zeta: ``x0 (..., 6)``, ``u_seq (..., H, 3)`` of ``[U1, u_x, u_y]`` each held
-    ``dt_s`` -> ``(..., H, 6)`` states at the end of each period. No wind, no noise."""
-    return _subsystem_rollout(TRANSLATIONAL_KIND, x0, u_seq, params, dt_s, n_substeps, 0.0)
+    ``dt_s`` -> ``(..., H, 6)`` states at the end of each period. No noise; a constant ``wind_mps (3,)``
+    (default none) acts through the drag coefficients of a packed ``params``."""
+    return _subsystem_rollout(TRANSLATIONAL_KIND, x0, u_seq, params, dt_s, n_substeps, 0.0, wind_mps)
 
 
 def rotational_rollout(x0, u_seq, params, dt_s: float, n_substeps: int = 1, omega_r: float = 0.0) -> np.ndarray:

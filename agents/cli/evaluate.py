@@ -64,44 +64,77 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _add_generate_data(p: argparse.ArgumentParser) -> None:
-    from agents.lab.datagen import DataConfig
+    from agents.lab.datagen import DITHERS, PRESETS, DataConfig
     from agents.pid import GAIN_SETS
 
-    d = DataConfig()
-    p.add_argument("--out", type=Path, default=Path("data/pid_steps.npz"), metavar="PATH",
-                   help="output .npz; the metadata goes next to it as .json (default: data/pid_steps.npz)")
+    d, dd = DataConfig(), DataConfig.dithered()
+    p.add_argument("--preset", choices=sorted(PRESETS), default="dithered",
+                   help="'dithered': the identification set (PRBS dither independent of the noise, tilts to 0.6 rad, "
+                        "noise x0.5/1/1.5, open-loop segments; 24 x 100 s); 'plain': the first release's set "
+                        "(default: dithered). The options below override the preset's values")
+    p.add_argument("--out", type=Path, default=None, metavar="PATH",
+                   help="output .npz; the metadata goes next to it as .json (default: data/pid_dithered.npz, "
+                        "data/pid_steps.npz for --preset plain)")
     p.add_argument("--seed", type=int, default=0, help="seed of the whole data set (default: 0)")
-    p.add_argument("--episodes", type=positive_int, default=d.n_episodes,
-                   help=f"number of episodes, each one train/val/test sequence (default: {d.n_episodes})")
-    p.add_argument("--episode-seconds", type=positive_float, default=d.episode_s, metavar="SECONDS",
+    p.add_argument("--episodes", type=positive_int, default=None,
+                   help=f"number of episodes, each one train/val/test sequence (default: {dd.n_episodes}, "
+                        f"plain {d.n_episodes})")
+    p.add_argument("--episode-seconds", type=positive_float, default=None, metavar="SECONDS",
                    help=f"length of one episode in seconds (default: {d.episode_s:g}; "
                         f"total = episodes x this, >= 1000 s for the paper)")
-    p.add_argument("--hold", type=positive_float, nargs=2, default=list(d.hold_s), metavar=("MIN", "MAX"),
+    p.add_argument("--hold", type=positive_float, nargs=2, default=None, metavar=("MIN", "MAX"),
                    help=f"range of the hold time of each step reference in seconds (default: {d.hold_s[0]:g} "
                         f"{d.hold_s[1]:g})")
-    p.add_argument("--max-step", type=positive_float, default=d.max_step_m, metavar="METRES",
+    p.add_argument("--max-step", type=positive_float, default=None, metavar="METRES",
                    help=f"largest change of one target coordinate between steps (default: {d.max_step_m:g})")
-    p.add_argument("--gains", choices=sorted(GAIN_SETS), default=d.gains,
+    p.add_argument("--gains", choices=sorted(GAIN_SETS), default=None,
                    help=f"PID gain set that flies (default: {d.gains})")
+    p.add_argument("--max-tilt", type=positive_float, default=None, metavar="RAD",
+                   help=f"tilt cap of the flying PID (default: {dd.max_tilt_rad:g}, plain: the gain set's)")
+    p.add_argument("--noise-scales", type=float, nargs="+", default=None, metavar="SCALE",
+                   help="white-noise intensities, x the paper's 0.5 m/s / 0.3 rad/s, cycled over the episodes "
+                        f"(default: {' '.join(f'{v:g}' for v in dd.noise_scales)}, plain 1)")
+    p.add_argument("--dither", choices=DITHERS, default=None,
+                   help=f"excitation added to thrust, tilt set points and torques (default: {dd.dither}, plain none)")
+    p.add_argument("--dither-fraction", type=float, default=None, metavar="F",
+                   help=f"dither amplitude as a fraction of each channel's range, 0-0.5 (default: "
+                        f"{dd.dither_fraction:g})")
+    p.add_argument("--open-loop-every", type=int, default=None, metavar="PERIODS",
+                   help=f"start an open-loop segment every this many periods, 0 = none (default: "
+                        f"{dd.open_loop_every}, plain 0)")
+    p.add_argument("--open-loop-periods", type=positive_int, default=None, metavar="PERIODS",
+                   help=f"length of an open-loop segment (default: {dd.open_loop_periods})")
     add_progress_option(p)
 
 
-def _run_generate_data(args: argparse.Namespace) -> int:
-    from agents.lab.datagen import DataConfig, generate, save
+_DATA_OPTIONS = {"episodes": "n_episodes", "episode_seconds": "episode_s", "max_step": "max_step_m",
+                 "gains": "gains", "max_tilt": "max_tilt_rad", "dither": "dither",
+                 "dither_fraction": "dither_fraction", "open_loop_every": "open_loop_every",
+                 "open_loop_periods": "open_loop_periods"}
 
-    lo, hi = args.hold
-    if lo > hi:
-        raise UsageError(f"--hold needs MIN <= MAX, got {lo} {hi}")
+
+def _run_generate_data(args: argparse.Namespace) -> int:
+    from agents.lab.datagen import DEFAULT_DATA, PLAIN_DATA, PRESETS, generate, save
+
+    fields: dict = {f: getattr(args, a) for a, f in _DATA_OPTIONS.items() if getattr(args, a) is not None}
+    if args.hold is not None:
+        lo, hi = args.hold
+        if lo > hi:
+            raise UsageError(f"--hold needs MIN <= MAX, got {lo} {hi}")
+        fields["hold_s"] = (lo, hi)
+    if args.noise_scales is not None:
+        fields["noise_scales"] = tuple(args.noise_scales)
     try:
-        cfg = DataConfig(n_episodes=args.episodes, episode_s=args.episode_seconds, hold_s=(lo, hi),
-                         max_step_m=args.max_step, gains=args.gains)
+        cfg = PRESETS[args.preset](**fields)
     except ValueError as e:
         raise UsageError(str(e)) from e
+    out = args.out or (PLAIN_DATA if args.preset == "plain" else DEFAULT_DATA)
     arrays, meta = generate(cfg, seed=args.seed, progress=not args.quiet)
-    npz, js = save(arrays, meta, args.out)
+    npz, js = save(arrays, meta, out)
     print(f"{meta['n_episodes']} episodes x {meta['steps_per_episode']} steps = {meta['total_s']:g} s of flight, "
           f"splits {meta['split_counts']}, {100 * meta['fraction_in_limits']:.1f} % of samples inside Table 2, "
-          f"generated in {meta['generation_s']:.1f} s")
+          f"{100 * float(arrays['open_loop'].mean()):.1f} % open loop, {meta['rejected_episodes']} episodes "
+          f"redrawn, generated in {meta['generation_s']:.1f} s")
     print(f"wrote {npz} and {js} (content sha256 {meta['content_sha256'][:16]}...)")
     return 0
 

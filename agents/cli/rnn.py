@@ -1,4 +1,4 @@
-"""``quad-formation train-rnn`` and ``quad-formation predict-report`` (issue #5).
+"""``quad-formation train-rnn`` and ``quad-formation predict-report`` (issues #5, #12).
 
 ``train-rnn`` fits one ``DynamicalRNN`` per subsystem (``agents.lab.rnn_training.train_rnn``)
 on the PID data set and writes ``<out>/rnn_translational.{safetensors,json}`` and
@@ -8,7 +8,9 @@ command line and wall time). The shipped weights in ``agents/weights`` come from
 
     quad-formation train-rnn --data data/pid_steps.npz --out agents/weights --seed 0
 
-(``scripts/train_rnn.py`` runs exactly that). ``predict-report`` writes the Fig. 9
+(``scripts/train_rnn.py`` runs exactly that); by default on the dithered identification set
+``data/pid_dithered.npz`` (``generate-data``) with the one-step prediction-error loss, and it
+also writes the Fig. 9 feed-forward baseline ``fnn_*`` trained the same way. ``predict-report`` writes the Fig. 9
 comparison (``agents.lab.prediction_report.fig9_report``).
 """
 
@@ -29,12 +31,22 @@ DEFAULT_MAX_TIME_S = 240.0
 
 
 def train_subsystem(data: Path, subsystem: str, out_dir: Path, seed: int, max_time_s: float,
-                    quiet: bool = False, command: str = "") -> dict[str, Any]:
-    """Train and save one subsystem's RNN; returns its ``TrainReport`` dict (plus paths)."""
-    from agents.lab.rnn_training import RNNTrainConfig, data_sha256, load_sequences, save_weights, train_rnn
+                    quiet: bool = False, command: str = "", open_loop_weight: float = 0.0,
+                    fnn: bool = True) -> dict[str, Any]:
+    """Train and save one subsystem's RNN (and the FNN baseline); returns the RNN's ``TrainReport`` dict."""
+    from agents.lab.rnn_training import (
+        RNNTrainConfig,
+        data_sha256,
+        load_episode_info,
+        load_sequences,
+        save_weights,
+        train_fnn,
+        train_rnn,
+    )
 
     states, inputs, split = load_sequences(data, subsystem)
-    cfg = RNNTrainConfig(subsystem=subsystem, max_time_s=max_time_s)
+    open_loop = load_episode_info(data, len(states), inputs.shape[1])["open_loop"]
+    cfg = RNNTrainConfig(subsystem=subsystem, max_time_s=max_time_s, open_loop_weight=open_loop_weight)
     bar = None
     if not quiet:
         from tqdm import tqdm
@@ -47,24 +59,43 @@ def train_subsystem(data: Path, subsystem: str, out_dir: Path, seed: int, max_ti
             bar.update(1)
             bar.set_postfix(window=info["window"], val=f"{info['val_loss']:.3g}", best=f"{info['best_val_loss']:.3g}")
 
-    t0 = time.perf_counter()
-    model, report = train_rnn(states, inputs, split, cfg, seed=seed, progress=progress)
-    wall = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    model, report = train_rnn(states, inputs, split, cfg, seed=seed, progress=progress, open_loop=open_loop)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if bar is not None:
         bar.close()
     rep = report.to_dict()
     rep.pop("history", None)
-    meta = {"training": rep, "training_data": {"path": str(data), "sha256": data_sha256(states, inputs, split),
-                                               "n_episodes": int(len(states))},
-            "seed": int(seed), "wall_time_s": wall, "command": command}
-    st, js = save_weights(Path(out_dir) / f"rnn_{subsystem}", model, meta)
-    rep.update(paths=[str(st), str(js)], wall_time_s=wall)
+    provenance = {"training_data": {"path": str(data), "sha256": data_sha256(states, inputs, split),
+                                    "n_episodes": int(len(states))},
+                  "seed": int(seed), "command": command}
+    st, js = save_weights(Path(out_dir) / f"rnn_{subsystem}", model,
+                          {"training": rep, "wall_time_s": wall, "cpu_time_s": cpu, **provenance})
+    rep.update(paths=[str(st), str(js)], wall_time_s=wall, cpu_time_s=cpu)
+    if fnn:
+        c1 = time.process_time()
+        fnn_model, fnn_report = train_fnn(states, inputs, split, cfg, seed=seed, open_loop=open_loop)
+        frep = fnn_report.to_dict()
+        frep.pop("history", None)
+        paths = save_weights(Path(out_dir) / f"fnn_{subsystem}", fnn_model,
+                             {"training": frep, "cpu_time_s": time.process_time() - c1, **provenance})
+        rep["paths"] += [str(p) for p in paths]
     return rep
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
 
 
 def add_train_rnn(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, metavar="PATH",
-                   help="PID data set (.npz from generate-data); if the file does not exist, the default data set "
+                   help="PID data set (.npz from generate-data); if the file does not exist, the dithered data set "
                         f"(generate-data with --data-seed) is generated there first (default: {DEFAULT_DATA})")
     p.add_argument("--out", type=Path, default=Path("agents/weights"), metavar="DIR",
                    help="folder for rnn_translational.* and rnn_rotational.* (default: agents/weights)")
@@ -74,6 +105,10 @@ def add_train_rnn(p: argparse.ArgumentParser) -> None:
                    help=f"wall-clock budget per subsystem (default: {DEFAULT_MAX_TIME_S:g})")
     p.add_argument("--subsystem", choices=("both", "translational", "rotational"), default="both",
                    help="which subsystem(s) to train (default: both)")
+    p.add_argument("--open-loop-weight", type=_nonnegative_float, default=0.0, metavar="W",
+                   help="weight of the 3-step loss on the data set's open-loop segments (default: 0, one-step "
+                        "prediction error only; measured not to help on the validation split)")
+    p.add_argument("--no-fnn", action="store_true", help="do not train the Fig. 9 feed-forward baseline (fnn_*)")
     p.add_argument("--quiet", action="store_true", help="no progress bars (they go to stderr)")
 
 
@@ -81,14 +116,16 @@ def run_train_rnn(args: argparse.Namespace) -> int:
     import shlex
 
     command = " ".join(["quad-formation", *map(shlex.quote, sys.argv[1:])])
-    data = ensure_data(args.data, args.data_seed, args.quiet)
+    data = ensure_data(args.data, "dithered", args.data_seed, not args.quiet)
     subs = ("translational", "rotational") if args.subsystem == "both" else (args.subsystem,)
     t0 = time.perf_counter()
     for sub in subs:
-        rep = train_subsystem(data, sub, args.out, args.seed, args.max_time, args.quiet, command)
+        rep = train_subsystem(data, sub, args.out, args.seed, args.max_time, args.quiet, command,
+                              args.open_loop_weight, not args.no_fnn)
         h1, h3 = rep["test_rmse"].get("h1", []), rep["test_rmse"].get("h3", [])
-        print(f"{sub}: {rep['epochs']} epochs, {rep['wall_time_s']:.1f} s ({rep['stop_reason']}); "
-              f"test RMSE 1-step {[round(v, 4) for v in h1]}, 3-step {[round(v, 4) for v in h3]}")
+        print(f"{sub}: {rep['epochs']} epochs, {rep['wall_time_s']:.1f} s wall, {rep['cpu_time_s']:.1f} s CPU "
+              f"({rep['stop_reason']}); test RMSE 1-step {[round(v, 4) for v in h1]}, 3-step "
+              f"{[round(v, 4) for v in h3]}")
         print(f"  wrote {', '.join(rep['paths'])}")
     print(f"total {time.perf_counter() - t0:.1f} s")
     return 0
@@ -98,17 +135,25 @@ def add_predict_report(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/fig9"), metavar="DIR",
                    help="folder for fig9_table.md, fig9_prediction.png, fig9_report.json (default: results/fig9)")
     p.add_argument("--weights", type=Path, default=None, metavar="DIR",
-                   help="folder with rnn_*.safetensors/json (default: the shipped agents/weights)")
+                   help="folder with rnn_*.safetensors/json, optionally fnn_* (default: the shipped agents/weights)")
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, metavar="PATH",
-                   help=f"PID data set; generated if missing (default: {DEFAULT_DATA})")
+                   help=f"PID data set with its .json; the dithered set is generated if missing "
+                        f"(default: {DEFAULT_DATA})")
+    p.add_argument("--train-fnn", action="store_true",
+                   help="train the feed-forward baseline here (one-step, ~10 s) instead of loading fnn_* weights")
 
 
 def run_predict_report(args: argparse.Namespace) -> int:
     from agents.lab.prediction_report import fig9_report
 
     data = ensure_data(args.data)
-    rep = fig9_report(args.out, weights_dir=args.weights, data=data)
+    rep = fig9_report(args.out, weights_dir=args.weights, data=data, train_fnn=args.train_fnn)
     print(rep["table_markdown"])
+    print()
+    print(rep["gains_markdown"])
+    bad = {s: {m: c for m, c in ms.items() if c["beats_oracle"] or c["beats_floor"]} for s, ms in rep["checks"].items()}
+    if any(bad.values()):
+        print(f"WARNING: a learned model beats the oracle or the noise floor beyond the sampling error: {bad}")
     print(f"wrote {', '.join(rep['files'])}")
     return 0
 
@@ -116,6 +161,6 @@ def run_predict_report(args: argparse.Namespace) -> int:
 COMMANDS = (
     Subcommand("train-rnn", "train the dynamical RNN predictors of both subsystems (RNN-DE-MPC)",
                add_train_rnn, run_train_rnn),
-    Subcommand("predict-report", "Fig. 9: RNN vs feed-forward net vs nominal model prediction RMSE",
+    Subcommand("predict-report", "Fig. 9: RNN, FNN, nominal and oracle models against the noise floor",
                add_predict_report, run_predict_report),
 )

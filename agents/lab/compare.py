@@ -247,8 +247,9 @@ def _fig9_key(module: Any) -> str:
     import hashlib
 
     root = Path(__file__).resolve().parents[1]
-    files = sorted((root / "weights").glob("rnn_*")) + [Path(module.__file__)]
-    files += [p for p in (Path.cwd() / "data").glob("pid_steps.*")]
+    files = sorted((root / "weights").glob("rnn_*")) + sorted((root / "weights").glob("fnn_*"))
+    files += [Path(module.__file__)]
+    files += [p for p in (Path.cwd() / "data").glob("pid_dithered.*")]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode() + f.read_bytes())

@@ -66,21 +66,24 @@ from typing import Any
 
 import numpy as np
 
-from agents.pid import CascadedPID
+from agents.pid import GAIN_SETS, CascadedPID, attitude_pid
 from quad_formation_env import dynamics
+from quad_formation_env.attitude import tilt_from_translational
 from quad_formation_env.config import make_config
 from quad_formation_env.formation import Formation
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
+from quad_formation_env.params import Disturbance
 from quad_formation_env.rewards import violation_count
-from quad_formation_env.state import ATTITUDE, ROTATIONAL, TRANSLATIONAL, U1
+from quad_formation_env.state import ATTITUDE, RATES, ROTATIONAL, TRANSLATIONAL, U1
 
 from .evaluation import jsonable, progress_bar, run_episode
 
 Vec3 = tuple[float, float, float]
 SPLITS = ("train", "val", "test")
-DEFAULT_DATA = Path("data/pid_steps.npz")
-"""Where ``generate-data``, ``train-rnn`` and the Fig. 9 report look for the PID data set by default."""
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+DITHERS = ("none", "prbs")
+DITHER_CHANNELS = ("U1", "phi_cmd", "theta_cmd", "U2", "U3", "U4")
+"""Columns of the ``dither`` array: thrust [N], tilt set points [rad], torques [N m]."""
 
 
 @dataclass(frozen=True)
@@ -131,8 +134,36 @@ class DataConfig:
     """Shares of episodes for train / val / test (each split gets at least one when E >= 3)."""
     max_attempts: int = 5
     """Redraws of a crashed episode before giving up."""
+    max_tilt_rad: float | None = None
+    """Tilt cap of the flying PID's thrust direction [rad] (``None``: the gain set's, 0.4 for ``"datagen"``)."""
+    noise_scales: tuple[float, ...] = (1.0,)
+    """White-noise intensity of episode ``e``: ``noise_scales[e % len]`` x the paper's 0.5 m/s, 0.3 rad/s."""
+    dither: str = "none"
+    """``"prbs"``: random binary dither, independent of the noise, on U1, the tilt set points and U2..U4."""
+    dither_fraction: float = 0.25
+    """Dither amplitude as a fraction of each channel's working range: torques ``f`` x the torque that moves
+    a rate across its Table 2 bound (1 rad/s) in one period (``I / l / T``: 20.8 N m for U2, U3, 10 N m for
+    U4; Table 2's 50 N m would tip the quad over), tilt set points ``f`` x the tilt cap, thrust ``f m g / 2``."""
+    dither_max_hold: int = 3
+    """Each dither level is held for ``U{1..dither_max_hold}`` control periods (a random telegraph / PRBS)."""
+    open_loop_every: int = 0
+    """Every this many periods an open-loop segment starts (0: none)."""
+    open_loop_periods: int = 3
+    """Length of an open-loop segment: the PID's U1 is held, its torques act in the first period only, then
+    zero torque; the dither goes on. Inside a segment the inputs do not react to the noise (the windows that
+    may carry a multi-step loss, ``DESIGN`` section 7)."""
     env_overrides: dict[str, Any] = field(default_factory=dict)
-    """Extra ``make_config`` fields for the plant (e.g. ``effects``, ``disturbance``, ``physics_hz``)."""
+    """Extra ``make_config`` fields for the plant (e.g. ``effects``, ``physics_hz``); a ``disturbance`` here
+    replaces the paper intensities before ``noise_scales`` multiplies them."""
+
+    @classmethod
+    def dithered(cls, **overrides: Any) -> DataConfig:
+        """The identification set (issue 12): PRBS dither at 20 % of range, tilts up to the MPC's 0.6 rad,
+        noise at 0.5/1/1.5 x the paper's, open-loop segments of 3 periods every 3 s, 24 x 100 s."""
+        base = {"n_episodes": 24, "max_tilt_rad": 0.6, "noise_scales": (0.5, 1.0, 1.5), "dither": "prbs",
+                "dither_fraction": 0.2,
+                "open_loop_every": 12, "open_loop_periods": 3}
+        return cls(**{**base, **overrides})
 
     def __post_init__(self) -> None:
         if int(self.n_episodes) != self.n_episodes or self.n_episodes < 1:
@@ -151,6 +182,19 @@ class DataConfig:
             raise ValueError(f"split_fractions must be 3 non-negative shares summing to 1, got {self.split_fractions}")
         if self.max_attempts < 1:
             raise ValueError(f"max_attempts must be >= 1, got {self.max_attempts}")
+        if self.max_tilt_rad is not None and not 0 < self.max_tilt_rad < math.pi / 2:
+            raise ValueError(f"max_tilt_rad must be in (0, pi/2) or None, got {self.max_tilt_rad}")
+        if not self.noise_scales or min(self.noise_scales) < 0:
+            raise ValueError(f"noise_scales must be a non-empty tuple of scales >= 0, got {self.noise_scales}")
+        if self.dither not in DITHERS:
+            raise ValueError(f"dither must be one of {DITHERS}, got {self.dither!r}")
+        if not 0 <= self.dither_fraction <= 0.5 or int(self.dither_max_hold) < 1:
+            raise ValueError(f"need 0 <= dither_fraction <= 0.5 and dither_max_hold >= 1, got "
+                             f"{self.dither_fraction}, {self.dither_max_hold}")
+        if self.open_loop_every < 0 or self.open_loop_periods < 1 or (
+                self.open_loop_every and self.open_loop_every <= self.open_loop_periods):
+            raise ValueError(f"need open_loop_every = 0 or > open_loop_periods >= 1, got {self.open_loop_every}, "
+                             f"{self.open_loop_periods}")
 
     @property
     def total_s(self) -> float:
@@ -188,18 +232,107 @@ def split_assignment(n: int, fractions: tuple[float, float, float], rng: np.rand
     return labels[rng.permutation(n)]
 
 
-def _episode_config(cfg: DataConfig, steps: RandomSteps, psi_ref: float, start_m: np.ndarray):
+OPEN_START_TILT_RAD = 0.4
+OPEN_START_RATE_RADPS = 0.8
+"""An open-loop segment starts only if |phi|, |theta| and every rate are within these at its first sample."""
+OPEN_ABORT_TILT_RAD = 0.9
+"""A segment ends early (the PID takes over) once |phi| or |theta| exceeds this."""
+ATTITUDE_RATE_IDX = [*ATTITUDE, *RATES]
+"""State columns read by the open-loop rule: angles then rates."""
+
+
+class DitheredPID(CascadedPID):
+    """``CascadedPID`` plus noise-independent excitation, for identification data (DESIGN section 7).
+
+    Per control period a random-telegraph (PRBS-like) level ``+-1`` per channel, each held
+    ``U{1..dither_max_hold}`` periods, scaled by ``amplitudes`` ``(6,)`` = ``[U1 N, phi_c rad,
+    theta_c rad, U2, U3, U4 N m]``, is added to the thrust, to the tilt set points (clipped to the
+    tilt cap) and to the torques. Every ``open_loop_every`` periods an open-loop segment of
+    ``open_loop_periods`` starts if the attitude is calm (``OPEN_START_*``): the PID acts in its
+    first period, then U1 is held, the torques are zero (integrators frozen) and only the dither
+    varies; past ``OPEN_ABORT_TILT_RAD`` the PID takes over again. The dither comes from its own
+    generator (``dither_seed``), never from the env's noise stream. ``log`` holds, per step,
+    the dither applied ``(6,)`` and whether the step is inside an open-loop segment.
+    """
+
+    name = "pid_dithered"
+
+    def __init__(self, config, data: DataConfig, dither_seed: int) -> None:
+        pos = GAIN_SETS[data.gains].position
+        if data.max_tilt_rad is not None:
+            pos = dataclasses.replace(pos, max_tilt_rad=data.max_tilt_rad)
+        self.data, self.dither_seed = data, int(dither_seed)
+        f, lim, p = data.dither_fraction, config.limits, config.params
+        inertia = np.array([p.ixx / p.arm_m, p.iyy / p.arm_m, p.izz])  # torque per unit angular acceleration
+        self.amplitudes = f * np.array([0.5 * p.mass_kg * p.gravity_mps2, pos.max_tilt_rad, pos.max_tilt_rad,
+                                        *(inertia * lim.rate_radps / config.control_dt_s)])
+        if data.dither == "none":
+            self.amplitudes[:] = 0.0
+        super().__init__(config, gains=data.gains, position_gains=pos)
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._rng = np.random.default_rng(self.dither_seed)
+        self._level, self._left = np.zeros(6), np.zeros(6, dtype=int)
+        self._k, self._held_u1, self._open = 0, None, False
+        self.log: dict[str, list] = {"dither": [], "open_loop": []}
+
+    def _dither(self) -> np.ndarray:
+        signs = self._rng.choice((-1.0, 1.0), 6)  # drawn every step: the stream does not depend on the holds
+        holds = self._rng.integers(1, self.data.dither_max_hold + 1, 6)
+        fresh = self._left <= 0
+        self._level = np.where(fresh, signs, self._level)
+        self._left = np.where(fresh, holds, self._left) - 1
+        return self._level * self.amplitudes
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        d = self._dither()
+        every, n_open = self.data.open_loop_every, self.data.open_loop_periods
+        phase = self._k % every if every else -1
+        self._k += 1
+        obs, live = self.stack_observations(observations, self.config.agents)
+        if not live:
+            return {}
+        att = obs[:, self._slices["state"]][:, ATTITUDE_RATE_IDX]
+        if phase == 0 and self._k > every:  # start only from a calm state (a choice on x(k0): no bias)
+            self._open = bool(np.all(np.abs(att[:, :2]) <= OPEN_START_TILT_RAD)
+                              and np.all(np.abs(att[:, 3:]) <= OPEN_START_RATE_RADPS))
+        elif phase < 0 or phase >= n_open or np.any(np.abs(att[:, :2]) > OPEN_ABORT_TILT_RAD):
+            self._open = False
+        if self._open and phase > 0:
+            u1, torques = self._held_u1, np.zeros((len(live), 3))
+        else:
+            obs, u_trans, live, idx = self._outer(observations)
+            state = self._part(obs, "state")
+            psi_r = self._part(obs, "attitude_ref")[:, 2]
+            cap = self.position_gains.max_tilt_rad
+            phi_c, theta_c = tilt_from_translational(u_trans[:, 1], u_trans[:, 2], psi_r)
+            cmd = np.column_stack([np.clip(phi_c + d[1], -cap, cap), np.clip(theta_c + d[2], -cap, cap), psi_r])
+            torques, self.attitude_integral[idx] = attitude_pid(state, cmd, self.attitude_integral[idx],
+                                                                self.attitude_gains, self.config)
+            u1 = u_trans[:, 0]
+            self._held_u1 = u1
+        self.log["dither"].append(d.copy())
+        self.log["open_loop"].append(self._open)
+        lim = self.config.limits
+        return self._pack(live, np.column_stack([u1 + d[0], torques + d[3:]]), lim.u_low, lim.u_high)
+
+
+def _episode_config(cfg: DataConfig, steps: RandomSteps, psi_ref: float, start_m: np.ndarray, noise_scale: float):
     formation = Formation(np.zeros((1, 3)), start_m[None, :], 0, np.zeros((1, 1), bool), "single")
+    base = cfg.env_overrides.get("disturbance", Disturbance())
+    noise = dataclasses.replace(base, translational_mps=base.translational_mps * noise_scale,
+                                rotational_radps=base.rotational_radps * noise_scale)
     return make_config("tracking", **{
         **cfg.env_overrides, "formation": formation, "trajectory": steps, "duration_s": cfg.episode_s,
-        "psi_ref_rad": psi_ref, **CascadedPID.env_overrides(),
+        "psi_ref_rad": psi_ref, "disturbance": noise, **CascadedPID.env_overrides(),
     })
 
 
-def _fly(env_cfg, gains: str, seed: int) -> dict[str, np.ndarray] | None:
+def _fly(env_cfg, cfg: DataConfig, seed: int, dither_seed: int) -> dict[str, np.ndarray] | None:
     """One episode (``evaluation.run_episode``); ``None`` if the quad crashed."""
     env = QuadFormationParallelEnv(config=env_cfg)
-    pid = CascadedPID(env.public_config, gains=gains)
+    pid = DitheredPID(env.public_config, cfg, dither_seed)
     commands: list[np.ndarray] = []
 
     def grab(_env) -> None:  # after each step: the [U1, u_x, u_y] the PID commanded for it
@@ -210,7 +343,8 @@ def _fly(env_cfg, gains: str, seed: int) -> dict[str, np.ndarray] | None:
     if not result.completed:
         return None
     rec = result.record
-    return {"states": rec.states[:, 0], "applied": rec.actions[:, 0], "commands": np.array(commands)}
+    return {"states": rec.states[:, 0], "applied": rec.actions[:, 0], "commands": np.array(commands),
+            "dither": np.array(pid.log["dither"]), "open_loop": np.array(pid.log["open_loop"], dtype=bool)}
 
 
 def one_step_rmse(states: np.ndarray, inputs: np.ndarray, params, dt_s: float, n_substeps: int) -> float:
@@ -235,8 +369,8 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
             start = rng.uniform(cfg.box_low_m, cfg.box_high_m)
             steps = random_steps(rng, cfg.episode_s, cfg, start)
             psi = float(rng.uniform(*cfg.yaw_range_rad))
-            env_cfg = _episode_config(cfg, steps, psi, start)
-            run = _fly(env_cfg, cfg.gains, int(rng.integers(2**31)))
+            env_cfg = _episode_config(cfg, steps, psi, start, cfg.noise_scales[e % len(cfg.noise_scales)])
+            run = _fly(env_cfg, cfg, int(rng.integers(2**31)), int(rng.integers(2**31)))
             if run is not None:
                 break
             rejected += 1
@@ -264,14 +398,18 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
         "split": split_assignment(cfg.n_episodes, cfg.split_fractions, np.random.default_rng(split_seq)),
         "times_s": np.arange(n_steps + 1) / env_cfg.control_hz,
         "psi_ref_rad": np.array(psis),
+        "noise_scale": np.array([cfg.noise_scales[e % len(cfg.noise_scales)] for e in range(cfg.n_episodes)]),
+        "dither": np.stack([r["dither"] for r in episodes]),
+        "open_loop": np.stack([r["open_loop"] for r in episodes]),
     }
     xs, p, dt, ns = arrays["translational_states"], env_cfg.params, env_cfg.control_dt_s, env_cfg.n_substeps
     metadata = {
         "format_version": FORMAT_VERSION,
         "seed": seed,
         "data_config": jsonable(dataclasses.asdict(cfg)),
-        "plant": {k: jsonable(dataclasses.asdict(getattr(env_cfg, k)))
-                  for k in ("params", "limits", "effects", "disturbance")},
+        "plant": {**{k: jsonable(dataclasses.asdict(getattr(env_cfg, k))) for k in ("params", "limits", "effects")},
+                  "disturbance": jsonable(dataclasses.asdict(cfg.env_overrides.get("disturbance", Disturbance())))},
+        "noise_scales": list(cfg.noise_scales),
         "control_hz": env_cfg.control_hz,
         "physics_hz": env_cfg.physics_hz,
         "action_mode": env_cfg.action_mode,
@@ -290,6 +428,27 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
         "content_sha256": content_sha256(arrays),
     }
     return arrays, metadata
+
+
+DEFAULT_DATA = Path("data/pid_dithered.npz")
+"""Where ``train-rnn`` and ``predict-report`` look for the identification set (``DataConfig.dithered``)."""
+PLAIN_DATA = Path("data/pid_steps.npz")
+"""The plain (undithered) set of the first release, kept for comparison."""
+PRESETS = {"plain": DataConfig, "dithered": DataConfig.dithered}
+"""``generate-data --preset``: named ``DataConfig`` factories."""
+
+
+def ensure_data(path: str | Path, preset: str = "dithered", seed: int = 0, progress: bool = False) -> Path:
+    """``path`` (``.npz``) if it exists, else the ``preset`` data set (``seed``) generated and saved there."""
+    path = Path(path).with_suffix(".npz")
+    if path.exists():
+        return path
+    if preset not in PRESETS:
+        raise ValueError(f"unknown data preset {preset!r}; valid: {sorted(PRESETS)}")
+    print(f"{path} not found: generating the {preset!r} PID data set (seed {seed}) first", file=sys.stderr)
+    arrays, meta = generate(PRESETS[preset](), seed=seed, progress=progress)
+    save(arrays, meta, path)
+    return path
 
 
 def content_sha256(arrays: dict[str, np.ndarray]) -> str:
@@ -322,14 +481,3 @@ def load(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         raise ValueError(f"{path}: content hash does not match {path.with_suffix('.json').name}; "
                          "the file is corrupt or stale")
     return arrays, meta
-
-
-def ensure_data(path: str | Path, seed: int = 0, quiet: bool = False) -> Path:
-    """``path`` if it exists, else the default ``generate-data`` set (seed ``seed``) written there."""
-    path = Path(path).with_suffix(".npz")
-    if path.exists():
-        return path
-    print(f"{path} not found: generating the default PID data set (seed {seed}) first", file=sys.stderr)
-    arrays, meta = generate(DataConfig(), seed=seed, progress=not quiet)
-    save(arrays, meta, path)
-    return path

@@ -79,12 +79,19 @@ class RNNTrainConfig:
     """Control period T [s] of the data and of the model."""
     n_substeps: int = 1
     """Midpoint substeps per period of the RNN."""
-    curriculum: tuple[int, ...] = (3, 5, 10, 20)
-    """Training window lengths [control steps], one stage each, in order."""
-    val_window: int | None = 3
-    """Validation (early stopping, model selection) window; default the MPC's H_p = 3; ``None``: the
-    longest curriculum window. Closed-loop data bias long windows: the logged inputs react to the noise
-    the model cannot see, so long-window fits trade short-horizon accuracy for damped, low-gain models."""
+    curriculum: tuple[int, ...] = (1,)
+    """Training window lengths [control steps], one stage each, in order. Default: one-step prediction
+    error only. Longer windows of closed-loop data are biased: the logged inputs react to the noise the
+    model cannot see, and a multi-step fit learns that correlation (a low-gain model that beats a model
+    with the true plant parameters on paper; DESIGN section 7, identification rules)."""
+    val_window: int | None = 1
+    """Validation (early stopping, model selection) window; ``None``: the longest curriculum window."""
+    open_loop_weight: float = 0.0
+    """Weight of the multi-step term on the open-loop segments (``open_loop`` mask of ``train_rnn``): the
+    only windows whose inputs do not react to the noise inside them. 0 switches it off (the default:
+    measured not to help on the validation split, see ``agents.rnn_cli``)."""
+    open_loop_window: int = 3
+    """Length of the open-loop windows [control steps] (the data generator's ``open_loop_periods``)."""
     batch_size: int = 256
     """Windows per Adam step."""
     learning_rate: float = 3e-3
@@ -122,6 +129,8 @@ class RNNTrainConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"RNNTrainConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.open_loop_weight < 0 or self.open_loop_window < 1:
+            raise ValueError("RNNTrainConfig needs open_loop_weight >= 0 and open_loop_window >= 1")
         if self.val_window is not None and self.val_window < 1:
             raise ValueError(f"RNNTrainConfig.val_window must be >= 1, got {self.val_window}")
         if self.max_windows_per_epoch is not None and self.max_windows_per_epoch < 1:
@@ -151,6 +160,10 @@ class TrainReport:
     wall_time_s: float = 0.0
     stop_reason: str = ""
     history: list[dict[str, float]] = field(default_factory=list)
+    n_open_loop_windows: int = 0
+    """Open-loop training windows (0 when the term is off or the data has none)."""
+    val_open_loop_rmse: list[float] = field(default_factory=list)
+    """Per-state RMSE at the end of the open-loop validation windows [physical units] (empty if none)."""
     val_rmse: dict[str, list[float]] = field(default_factory=dict)
     """Per-state RMSE [physical units] of the 1-step and H-step predictions on the validation episodes."""
     test_rmse: dict[str, list[float]] = field(default_factory=dict)
@@ -202,6 +215,18 @@ def load_sequences(path: str | Path, subsystem: str) -> tuple[np.ndarray, np.nda
     return _check_sequences(*arrays)
 
 
+def load_episode_info(path: str | Path, n_episodes: int, n_steps: int) -> dict[str, np.ndarray]:
+    """``{"open_loop": (E, T) bool, "noise_scale": (E,)}`` of a data set; older sets without them give no
+    open-loop segments and the paper's noise intensity (scale 1)."""
+    with np.load(path, allow_pickle=False) as data:
+        ol = data["open_loop"] if "open_loop" in data.files else np.zeros((n_episodes, n_steps), bool)
+        ns = data["noise_scale"] if "noise_scale" in data.files else np.ones(n_episodes)
+    if ol.shape != (n_episodes, n_steps) or ns.shape != (n_episodes,):
+        raise ValueError(f"{path}: open_loop {ol.shape} / noise_scale {ns.shape} do not match "
+                         f"{(n_episodes, n_steps)} episodes x steps")
+    return {"open_loop": ol.astype(bool), "noise_scale": ns.astype(np.float64)}
+
+
 def data_sha256(states: np.ndarray, inputs: np.ndarray, split: np.ndarray | None = None) -> str:
     """SHA-256 over shapes and float64 bytes of the arrays (and the split labels)."""
     h = hashlib.sha256()
@@ -230,14 +255,18 @@ def compute_scaling(states: np.ndarray, inputs: np.ndarray, subsystem: str,
     return x_scale, np.maximum(v_std, 1e-3 * v_std.max() + 1e-12), v_mean
 
 
-def _split_data(states, inputs, split, cfg: RNNTrainConfig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    parts = {name: (states[split == name], inputs[split == name]) for name in SPLITS}
+def _split_data(states, inputs, split, cfg: RNNTrainConfig, open_loop=None) -> dict[str, tuple[np.ndarray, ...]]:
+    """``{split: (states, inputs, open_loop)}``; without ``"val"`` episodes the training tails validate."""
+    ol = np.zeros(inputs.shape[:2], bool) if open_loop is None else np.asarray(open_loop, dtype=bool)
+    if ol.shape != inputs.shape[:2]:
+        raise ValueError(f"open_loop must have shape {inputs.shape[:2]}, got {ol.shape}")
+    parts = {name: (states[split == name], inputs[split == name], ol[split == name]) for name in SPLITS}
     if len(parts["train"][0]) == 0:
         raise ValueError('no "train" episodes in the split')
     if len(parts["val"][0]) == 0:
-        s, u = parts["train"]
+        s, u, o = parts["train"]
         cut = int(round(u.shape[1] * (1 - cfg.val_fraction)))
-        parts["train"], parts["val"] = (s[:, : cut + 1], u[:, :cut]), (s[:, cut:], u[:, cut:])
+        parts["train"], parts["val"] = (s[:, : cut + 1], u[:, :cut], o[:, :cut]), (s[:, cut:], u[:, cut:], o[:, cut:])
     return parts
 
 
@@ -250,6 +279,23 @@ def _windows(states: np.ndarray, inputs: np.ndarray, length: int):
     s = states[:, idx].reshape(-1, length + 1, 6)
     u = inputs[:, idx[:, :-1]].reshape(-1, length, 3)
     as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a))  # noqa: E731
+    return as_t(s[:, 0]), as_t(u), as_t(s[:, 1:])
+
+
+def open_loop_windows(states: np.ndarray, inputs: np.ndarray, open_loop: np.ndarray, length: int):
+    """Windows ``x0 (N, 6), u (N, L, 3), y (N, L, 6)`` (tensors) that start where an open-loop segment starts
+    (``open_loop (E, T)`` True inside segments) and stay inside it for ``length`` periods."""
+    mask = np.asarray(open_loop, dtype=bool)
+    if mask.shape != inputs.shape[:2]:
+        raise ValueError(f"open_loop must have shape {inputs.shape[:2]}, got {mask.shape}")
+    n = max(inputs.shape[1] - length + 1, 0)
+    start = mask[:, :n] & ~np.concatenate([np.zeros((len(mask), 1), bool), mask[:, : n - 1]], axis=1)
+    inside = np.all(np.stack([mask[:, j : j + n] for j in range(length)]), axis=0)
+    e, k = np.nonzero(start & inside)
+    idx = k[:, None] + np.arange(length + 1)[None, :]
+    s = states[e[:, None], idx]
+    u = inputs[e[:, None], idx[:, :-1]]
+    as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a, dtype=np.float64))  # noqa: E731
     return as_t(s[:, 0]), as_t(u), as_t(s[:, 1:])
 
 
@@ -270,7 +316,7 @@ def nominal_predictor(subsystem: str, params=None, dt_s: float = 0.25, n_substep
     from quad_formation_env import dynamics
     from quad_formation_env.params import QuadParams
 
-    params = params or QuadParams()
+    params = QuadParams() if params is None else params
     roll = dynamics.translational_rollout if subsystem == "translational" else dynamics.rotational_rollout
     return lambda x0, u: roll(x0, u, params, dt_s, n_substeps)
 
@@ -331,26 +377,34 @@ def _rmse_dict(model: _SequenceModel, states, inputs, horizon: int) -> dict[str,
 
 
 def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed: int,
-         progress: Callable[[dict[str, Any]], None] | None, architecture: str) -> TrainReport:
+         progress: Callable[[dict[str, Any]], None] | None, architecture: str, open_loop=None) -> TrainReport:
     t_start = time.perf_counter()
     gen = torch.Generator().manual_seed(int(seed))
-    parts = _split_data(states, inputs, split, cfg)
-    (s_tr, u_tr), (s_va, u_va) = parts["train"], parts["val"]
+    parts = _split_data(states, inputs, split, cfg, open_loop)
+    (s_tr, u_tr, o_tr), (s_va, u_va, o_va) = parts["train"], parts["val"]
     if u_tr.shape[1] < max(cfg.curriculum):
         raise ValueError(f"training episodes have {u_tr.shape[1]} steps, fewer than the longest curriculum window "
                          f"{max(cfg.curriculum)}; shorten RNNTrainConfig.curriculum")
     if isinstance(model, DynamicalRNN) and cfg.lstsq_init:
         _lstsq_init(model, s_tr, u_tr)
     val = _windows(s_va, u_va, min(cfg.validation_window, u_va.shape[1]))
+    w_open = cfg.open_loop_weight
+    open_tr = open_loop_windows(s_tr, u_tr, o_tr, cfg.open_loop_window)
+    open_va = open_loop_windows(s_va, u_va, o_va, cfg.open_loop_window)
+    if w_open > 0 and (len(open_tr[0]) == 0 or len(open_va[0]) == 0):
+        raise ValueError("RNNTrainConfig.open_loop_weight > 0 needs open-loop segments in the training and the "
+                         "validation episodes (generate-data --preset dithered)")
 
     def val_loss() -> float:
         with torch.no_grad():
-            return float(_loss(model, *val))
+            v = float(_loss(model, *val))
+            return v + w_open * float(_loss(model, *open_va)) if w_open > 0 else v
 
     best = val_loss()
     best_state = copy.deepcopy(model.state_dict())
     report = TrainReport(architecture, cfg.subsystem, int(seed), data_sha256(states, inputs, split),
                          int(u_tr.shape[0] * u_tr.shape[1]), int(u_va.shape[0] * u_va.shape[1]), best, best)
+    report.n_open_loop_windows = int(len(open_tr[0])) if w_open > 0 else 0
     report.config = dataclasses.asdict(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     epochs_max = len(cfg.curriculum) * cfg.max_epochs_per_stage
@@ -366,6 +420,9 @@ def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed
             for start in range(0, len(order), cfg.batch_size):
                 idx = order[start : start + cfg.batch_size]
                 loss = _loss(model, x0[idx], u[idx], y[idx])
+                if w_open > 0:
+                    pick = torch.randint(len(open_tr[0]), (min(len(idx), len(open_tr[0])),), generator=gen)
+                    loss = loss + w_open * _loss(model, *(t[pick] for t in open_tr))
                 opt.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
@@ -396,8 +453,12 @@ def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed
     model.load_state_dict(best_state)
     model.eval()
     report.best_val_loss = best
+    if len(open_va[0]):
+        with torch.no_grad():
+            err = model(open_va[0], open_va[1])[:, -1] - open_va[2][:, -1]
+        report.val_open_loop_rmse = torch.sqrt((err**2).mean(0)).tolist()
     report.val_rmse = _rmse_dict(model, s_va, u_va, H_P)
-    report.test_rmse = _rmse_dict(model, *parts["test"], H_P)
+    report.test_rmse = _rmse_dict(model, *parts["test"][:2], H_P)
     report.wall_time_s = time.perf_counter() - t_start
     return report
 
@@ -415,8 +476,12 @@ def _setup(states, inputs, split, config: RNNTrainConfig | None, seed: int):
 
 def train_rnn(states: np.ndarray, inputs: np.ndarray, episode_split: np.ndarray,
               config: RNNTrainConfig | None = None, seed: int = 0,
-              progress: Callable[[dict[str, Any]], None] | None = None) -> tuple[DynamicalRNN, TrainReport]:
+              progress: Callable[[dict[str, Any]], None] | None = None,
+              open_loop: np.ndarray | None = None) -> tuple[DynamicalRNN, TrainReport]:
     """Fit a ``DynamicalRNN`` to ``states (E, T+1, 6)``, ``inputs (E, T, 3)``, ``episode_split (E,)``.
+
+    ``open_loop (E, T)`` marks the data generator's open-loop segments (needed only for
+    ``RNNTrainConfig.open_loop_weight > 0``; its validation RMSE is reported whenever given).
 
     ``progress(info)`` is called after every epoch with ``stage, window, epoch,
     epochs_done, epochs_max, train_loss, val_loss, best_val_loss, elapsed_s`` (e.g.
@@ -425,13 +490,14 @@ def train_rnn(states: np.ndarray, inputs: np.ndarray, episode_split: np.ndarray,
     """
     cfg, states, inputs, split, stats, gen = _setup(states, inputs, episode_split, config, seed)
     model = DynamicalRNN(cfg.subsystem, *stats, cfg.dt_s, cfg.n_substeps, generator=gen)
-    return model, _fit(model, states, inputs, split, cfg, seed, progress, "dynamical_rnn")
+    return model, _fit(model, states, inputs, split, cfg, seed, progress, "dynamical_rnn", open_loop)
 
 
 def train_fnn(states: np.ndarray, inputs: np.ndarray, episode_split: np.ndarray,
               config: RNNTrainConfig | None = None, seed: int = 0,
-              progress: Callable[[dict[str, Any]], None] | None = None) -> tuple[FNNPredictor, TrainReport]:
+              progress: Callable[[dict[str, Any]], None] | None = None,
+              open_loop: np.ndarray | None = None) -> tuple[FNNPredictor, TrainReport]:
     """The Fig. 9 feed-forward baseline, trained exactly like ``train_rnn`` (same data, windows, stopping)."""
     cfg, states, inputs, split, stats, gen = _setup(states, inputs, episode_split, config, seed)
     model = FNNPredictor(cfg.subsystem, *stats, cfg.dt_s, cfg.fnn_hidden, generator=gen)
-    return model, _fit(model, states, inputs, split, cfg, seed, progress, "fnn")
+    return model, _fit(model, states, inputs, split, cfg, seed, progress, "fnn", open_loop)

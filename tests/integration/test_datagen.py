@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -36,7 +37,8 @@ def test_shapes_and_dtypes(small):
     expect = {
         "translational_states": (e, t + 1, 6), "translational_inputs": (e, t, 3), "rotational_states": (e, t + 1, 6),
         "rotational_inputs": (e, t, 3), "translational_commands": (e, t, 3), "state_in_limits": (e, t + 1),
-        "split": (e,), "times_s": (t + 1,), "psi_ref_rad": (e,),
+        "split": (e,), "times_s": (t + 1,), "psi_ref_rad": (e,), "noise_scale": (e,), "dither": (e, t, 6),
+        "open_loop": (e, t),
     }
     assert {k: v.shape for k, v in arrays.items()} == expect
     assert arrays["translational_states"].dtype == np.float64 and arrays["state_in_limits"].dtype == bool
@@ -46,6 +48,43 @@ def test_shapes_and_dtypes(small):
     np.testing.assert_allclose(arrays["times_s"][1] - arrays["times_s"][0], 0.25)
     for name in ("seed", "data_config", "plant", "content_sha256", "fraction_in_limits", "one_step_rmse"):
         assert name in meta
+    assert not arrays["dither"].any() and not arrays["open_loop"].any()  # the plain set: no excitation
+
+
+DITHERED = DataConfig.dithered(n_episodes=3, episode_s=20.0, hold_s=(5.0, 6.0), open_loop_every=8)
+
+
+@pytest.fixture(scope="module")
+def dithered():
+    return generate(DITHERED, seed=5)
+
+
+def test_dithered_set_excitation_and_open_loop_segments(dithered):
+    arrays, meta = dithered
+    d, ol = arrays["dither"], arrays["open_loop"]
+    lim, p = Limits(), meta["plant"]["params"]
+    amp = 0.2 * np.array([0.5 * p["mass_kg"] * p["gravity_mps2"], 0.6, 0.6, p["ixx"] / p["arm_m"] / 0.25,
+                          p["iyy"] / p["arm_m"] / 0.25, p["izz"] / 0.25])
+    np.testing.assert_allclose(np.abs(d), np.broadcast_to(amp, d.shape))  # a +-amplitude telegraph per channel
+    assert np.all(np.mean(d > 0, axis=(0, 1)) > 0.2) and np.all(np.mean(d > 0, axis=(0, 1)) < 0.8)
+    np.testing.assert_array_equal(arrays["noise_scale"], [0.5, 1.0, 1.5])
+    assert meta["plant"]["disturbance"]["rotational_radps"] == 0.3  # the base intensity; scales per episode
+    assert ol.any() and not ol[:, :8].any()
+    # inside a segment (after its first period) the torques are the dither alone: no feedback on the noise
+    later = ol & np.concatenate([np.zeros((3, 1), bool), ol[:, :-1]], axis=1)
+    assert later.any()
+    np.testing.assert_allclose(arrays["rotational_inputs"][later], np.clip(d[later][:, 3:], lim.u_low[1:],
+                                                                          lim.u_high[1:]), atol=1e-5)
+    u1 = arrays["translational_inputs"][..., 0]
+    e, k = np.nonzero(later)
+    np.testing.assert_allclose(u1[e, k] - d[e, k, 0], u1[e, k - 1] - d[e, k - 1, 0], atol=1e-4)  # U1 held
+
+
+def test_dither_does_not_depend_on_the_noise(dithered):
+    arrays, _ = dithered
+    quiet, _ = generate(dataclasses.replace(DITHERED, noise_scales=(0.0,)), seed=5)
+    np.testing.assert_array_equal(quiet["dither"], arrays["dither"])
+    assert not np.allclose(quiet["rotational_states"], arrays["rotational_states"])
 
 
 def test_values_inside_limits_and_consistent(small):
@@ -127,7 +166,9 @@ def test_split_assignment_and_config_validation():
     assert sorted(split_assignment(3, (0.7, 0.15, 0.15), np.random.default_rng(0)).tolist()) == ["test", "train", "val"]
     assert split_assignment(1, (0.7, 0.15, 0.15), np.random.default_rng(0)).tolist() == ["train"]
     for bad in ({"n_episodes": 0}, {"hold_s": (6.0, 5.0)}, {"split_fractions": (0.5, 0.5, 0.5)},
-                {"box_low_m": (1.0, 0.0, 0.0), "box_high_m": (0.0, 1.0, 1.0)}, {"episode_s": -1.0}):
+                {"box_low_m": (1.0, 0.0, 0.0), "box_high_m": (0.0, 1.0, 1.0)}, {"episode_s": -1.0},
+                {"dither": "chirp"}, {"noise_scales": ()}, {"dither_fraction": 0.9}, {"open_loop_every": 2},
+                {"max_tilt_rad": 2.0}):
         with pytest.raises(ValueError):
             DataConfig(**bad)
 

@@ -12,8 +12,12 @@ import quad_formation_env
 from agents.lab.evaluation import evaluate
 from agents.mpc import ConventionalMPC
 from agents.predictors import Predictor
-from agents.rnn import SUBSYSTEMS, DynamicalRNN
+from agents.rnn import SUBSYSTEMS, AdaptConfig, DynamicalRNN
 from agents.rnn_mpc import RNNMPC, WEIGHTS_DIR, PaperRNNMPC, RNNPredictor, load_rnn_weights
+
+
+PLAIN_LAW = AdaptConfig(average_periods=1.0, dead_zone=0.0)
+"""The discretized law without averaging or dead-zone: every transition moves the weights."""
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +74,7 @@ def test_rnn_mpc_is_a_conventional_mpc_with_the_rnn_predictor():
 
 def test_fast_inference_in_the_optimizer_matches_torch():
     """Every RNN prediction the DE asked for in a control step equals the torch module's (1e-6)."""
-    env, mpc = _env_and_mpc(generations=3)
+    env, mpc = _env_and_mpc(generations=3, adapt=True, adapt_config=PLAIN_LAW)
     spy = _Spy(mpc.predictor)
     mpc.predictor = spy
     obs, _ = env.reset(seed=3)
@@ -96,7 +100,7 @@ def test_adaptation_switch_and_reset(shipped):
     x_prev, x_now = rng.normal(0, 0.5, (3, 6)), rng.normal(0, 0.5, (3, 6))
     u = np.tile([15.0, 0.05, -0.05], (3, 1))
     for adapt in (False, True):
-        pred = RNNPredictor(weights, n_agents=3, adapt=adapt)
+        pred = RNNPredictor(weights, n_agents=3, adapt=adapt, adapt_config=PLAIN_LAW)
         pred.observe("translational", x_prev[:2], u[:2], x_now[:2], np.array([0, 2]))
         pred.update()
         w1 = [pred.weights_of("translational", a).w1 for a in range(3)]
