@@ -68,8 +68,8 @@ import numpy as np
 
 from agents.pid import GAIN_SETS, CascadedPID, attitude_pid
 from quad_formation_env import dynamics
-from quad_formation_env.attitude import tilt_from_translational
 from quad_formation_env.config import make_config
+from quad_formation_env.dynamics import tilt_from_translational
 from quad_formation_env.formation import Formation
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 from quad_formation_env.params import Disturbance
