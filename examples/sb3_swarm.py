@@ -21,7 +21,7 @@ from agents.lab.sb3_adapter import SwarmVecEnv
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--timesteps", type=int, default=1280, help="PPO agent-steps (default 1280: one rollout, a smoke run)")
+    p.add_argument("--timesteps", type=int, default=1280, help="PPO agent-steps (default 1280: a smoke run)")
     p.add_argument("--swarms", type=int, default=4, help="swarms side by side (num_envs = 5 x swarms)")
     args = p.parse_args()
     venv = SwarmVecEnv(args.swarms, "paper", action_mode="translational", duration_s=5.0)

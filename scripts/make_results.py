@@ -105,11 +105,12 @@ def compare_section(data: dict, t: Target) -> list[str]:
     out += [f"Episodes took {data['wall_s']:.0f} s in all; the whole command (with figures) "
             f"{s.get('command_wall_s', float('nan')):.0f} s on the machine below.", ""]
     seed = data["seeds"][0]
-    img = t.figure(f"overlay_seed{seed}.png", "compare_overlay.png", "overlay")
+    img = t.figure(f"compare_{case['scenario']}_seed{seed}_overlay.png", "compare_overlay.png", "overlay")
     if img:
         out += [f"### Leader tracking, all controllers (seed {seed}; cf. Fig. 11)", "", img, ""]
     for pol in (p for p in data["policies"] if p in res):
-        shown = [t.figure(f"{pol}_seed{seed}_{kind}.png", f"compare_{pol}_{kind}.png", f"{label(pol)} {kind}")
+        shown = [t.figure(f"{pol}_{res[pol]['scenario']}_seed{seed}_{kind}.png", f"compare_{pol}_{kind}.png",
+                          f"{label(pol)} {kind}")
                  for kind in FIGURE_KINDS]
         shown = [x for x in shown if x]
         if shown:

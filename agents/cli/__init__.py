@@ -9,18 +9,26 @@ and ``run(args) -> exit code`` in a group module, add its row to that module's `
 and the group to the table below. Shared option groups live in ``agents.cli.options``.
 
 Exit codes: 0 success; 2 bad arguments (argparse errors, unknown policy / scenario /
-configuration names, all listing the valid values); 1 a run that could not finish
-(e.g. a registered policy whose module is not available).
+configuration names, all listing the valid values; an ``--out`` that cannot be written);
+1 a run that could not finish (e.g. a registered policy whose module is not available, a
+missing optional extra: the message names the ``pip install`` to run). Every error is one
+line on stderr, and every check runs before any episode: ``--out`` (a row's ``output``
+kind) and the extras a command ``needs`` are checked by ``main`` itself. A command with an
+output folder records what it wrote in ``<out>/manifest.json`` (``agents.lab.manifest``).
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+from agents.lab import manifest
 
 from . import compare, evaluate, rl, rnn
-from .options import LoadError, Subcommand, UsageError, parse_seeds
+from .options import LoadError, OneLineParser, Subcommand, UsageError, check_output, parse_seeds, require_extra
 
 __all__ = ["COMMANDS", "LoadError", "Subcommand", "UsageError", "build_parser", "main", "parse_seeds"]
 
@@ -30,15 +38,15 @@ COMMANDS: tuple[Subcommand, ...] = (*evaluate.COMMANDS, *rl.COMMANDS, *rnn.COMMA
 
 def build_parser(commands: Sequence[Subcommand] | None = None) -> argparse.ArgumentParser:
     """The top-level parser with one subparser per row of ``commands`` (default: ``COMMANDS``)."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="quad-formation",
         description="Multi-quadrotor formation flight: evaluate controllers, generate training data, render episodes.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=OneLineParser)
     for cmd in COMMANDS if commands is None else commands:
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help[:1].upper() + cmd.help[1:] + ".")
         cmd.add_arguments(p)
-        p.set_defaults(_run=cmd.run, _parser=p)
+        p.set_defaults(_cmd=cmd, _parser=p)
     return parser
 
 
@@ -46,11 +54,25 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Subcommand] | Non
     """Parse ``argv`` (default: ``sys.argv[1:]``), run the subcommand, return its exit code."""
     parser = build_parser(commands)
     args = parser.parse_args(argv)
+    cmd: Subcommand = args._cmd
+    out = getattr(args, "out", None) if cmd.output else None
     try:
-        return args._run(args)
+        for module, extra in cmd.needs:
+            require_extra(module, extra, f"quad-formation {cmd.name}")
+        if out is not None:
+            check_output(Path(out), cmd.output, cmd.suffixes)
+        before = manifest.snapshot(Path(out)) if cmd.output == "dir" else None
+        code = cmd.run(args)
     except UsageError as e:
-        args._parser.error(str(e))  # prints the usage and the message, exits with code 2
+        args._parser.exit(2, f"{args._parser.prog}: error: {_one_line(e)}\n")
     except (LoadError, RuntimeError) as e:
-        print(f"quad-formation {args.command}: error: {e}", file=sys.stderr)
+        print(f"quad-formation {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 1
-    return 1
+    if before is not None:
+        line = shlex.join(["quad-formation", *(sys.argv[1:] if argv is None else argv)])
+        manifest.record_run(Path(out), before, line)
+    return code
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())

@@ -201,9 +201,9 @@ def _run_generalize(args: argparse.Namespace) -> int:
 
 COMMANDS = (
     Subcommand("compare", "fly several controllers on one scenario with the same seeds: table, Figs. 11-14, "
-               "overlay, Fig. 9", _add_compare, _run_compare),
+               "overlay, Fig. 9", _add_compare, _run_compare, output="dir"),
     Subcommand("sweep", "IAE of the controllers as the plant effects scale from 0 to 2 (model mismatch)",
-               _add_sweep, _run_sweep),
+               _add_sweep, _run_sweep, output="dir"),
     Subcommand("generalize", "IAE of the controllers on formations, team sizes and trajectories they were "
-               "not trained for", _add_generalize, _run_generalize),
+               "not trained for", _add_generalize, _run_generalize, output="dir"),
 )

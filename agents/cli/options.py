@@ -9,28 +9,80 @@ Option groups: ``add_policy_options``, ``add_scenario_options`` (scenario, ``--d
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import inspect
 import json
+import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 
 @dataclass(frozen=True)
 class Subcommand:
-    """One subcommand: ``add_arguments(parser)`` declares its options, ``run(args) -> exit code``."""
+    """One subcommand: ``add_arguments(parser)`` declares its options, ``run(args) -> exit code``.
+
+    ``output``: what ``--out`` names, checked before ``run`` starts: ``"dir"`` (a folder; the run
+    records ``manifest.json`` there), ``"file"`` (a file; ``suffixes`` the allowed endings) or
+    ``""`` (no ``--out``). ``needs``: ``(module, extra)`` pairs the command cannot run without."""
 
     name: str
     help: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    output: str = ""
+    suffixes: tuple[str, ...] = ()
+    needs: tuple[tuple[str, str], ...] = ()
 
 
 class UsageError(ValueError):
-    """A bad argument found after parsing; reported with the subcommand's usage, exit code 2."""
+    """A bad argument found after parsing; one line on stderr, exit code 2."""
 
 
 class LoadError(RuntimeError):
-    """A registered policy whose module or class cannot be loaded; exit code 1."""
+    """A registered policy whose module or class cannot be loaded, or a missing extra; exit code 1."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with one-line errors (``prog: error: message; see prog --help``), exit code 2."""
+
+    def error(self, message: str) -> None:
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
+def require_extra(module: str, extra: str, what: str) -> None:
+    """``LoadError`` naming the ``pip install`` to run when ``module`` is not installed."""
+    if importlib.util.find_spec(module) is None:
+        raise LoadError(f"{what} needs the {module!r} package: pip install 'quad-formation[{extra}]'")
+
+
+def check_output(path: Path, kind: str, suffixes: tuple[str, ...] = (), option: str = "--out") -> None:
+    """``UsageError`` unless ``path`` can be written as a folder (``kind="dir"``) or a file: the
+    wrong kind, a bad suffix, or a location where nothing can be created. Creates nothing: it
+    writes and removes a probe file in the nearest existing folder."""
+    if kind == "dir" and path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path} is an existing file, not a folder; give a folder name")
+    if kind == "file":
+        if path.is_dir():
+            raise UsageError(f"{option} {path} is a folder; give a file name")
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise UsageError(f"{option} must end in {' or '.join(suffixes)}, got {path.name!r}")
+    folder = path if kind == "dir" else path.parent
+    anchor = folder.absolute()
+    while not anchor.exists():
+        anchor = anchor.parent
+    if not anchor.is_dir():
+        raise UsageError(f"{option} {path}: {anchor} is a file, so no folder can be made below it")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".quad-formation-probe-", dir=anchor)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UsageError(f"{option} {path}: cannot write in {anchor} ({e.strerror or e})") from None
+    if kind == "file" and path.exists() and not os.access(path, os.W_OK):
+        raise UsageError(f"{option} {path}: the existing file is not writable")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -133,10 +185,31 @@ def policy_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     if args.policy not in POLICIES:
         raise UsageError(f"unknown policy {args.policy!r}; valid: {', '.join(sorted(POLICIES))}")
     try:
-        policy_class(args.policy)
+        cls = policy_class(args.policy)
     except (ImportError, AttributeError) as e:
         raise LoadError(f"policy {args.policy!r} ({POLICIES[args.policy]}) cannot be loaded: {e}") from e
-    return dict(args.policy_arg)
+    kwargs = dict(args.policy_arg)
+    valid = policy_arg_names(cls)
+    unknown = [] if valid is None else sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise UsageError(f"policy {args.policy!r} takes no --policy-arg {', '.join(unknown)}; "
+                         f"valid: {', '.join(valid) or 'none'}")
+    return kwargs
+
+
+def policy_arg_names(cls: type) -> list[str] | None:
+    """Keyword arguments a policy class accepts after the config, following ``**kwargs`` up
+    the class hierarchy (None if a class takes arbitrary keywords all the way up)."""
+    names: list[str] = []
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        params = list(inspect.signature(init).parameters.values())[2:]  # self, config
+        names += [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            return sorted(set(names))
+    return None
 
 
 def checked_setup(args: argparse.Namespace):

@@ -46,4 +46,4 @@ def _run_train_rl(args: argparse.Namespace) -> int:
 
 
 COMMANDS = (Subcommand("train-rl", "train a PPO / SAC policy shared by all quads (stable-baselines3)",
-                       _add_train_rl, _run_train_rl),)
+                       _add_train_rl, _run_train_rl, output="dir"),)

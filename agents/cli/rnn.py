@@ -10,7 +10,9 @@ command line and wall time). The shipped weights in ``agents/weights`` come from
 
 (``scripts/train_rnn.py`` runs exactly that); by default on the dithered identification set
 ``data/pid_dithered.npz`` (``generate-data``) with the one-step prediction-error loss, and it
-also writes the Fig. 9 feed-forward baseline ``fnn_*`` trained the same way. ``predict-report`` writes the Fig. 9
+also writes the Fig. 9 feed-forward baseline ``fnn_*`` trained the same way. By default
+``train-rnn`` writes to ``runs/rnn``, never into the package, and ``--data`` must exist
+(``--generate-data`` makes the dithered set first). ``predict-report`` writes the Fig. 9
 comparison (``agents.lab.prediction_report.fig9_report``).
 """
 
@@ -24,7 +26,7 @@ from typing import Any
 
 from agents.lab.datagen import DEFAULT_DATA, ensure_data
 
-from .options import Subcommand, positive_float
+from .options import Subcommand, UsageError, positive_float
 
 DEFAULT_MAX_TIME_S = 240.0
 """Per-subsystem wall-clock budget of ``train-rnn`` [s]: both together stay under 10 minutes."""
@@ -93,14 +95,39 @@ def _nonnegative_float(text: str) -> float:
     return value
 
 
-def add_train_rnn(p: argparse.ArgumentParser) -> None:
+def add_data_options(p: argparse.ArgumentParser) -> None:
+    """``--data`` (must exist), ``--generate-data`` and ``--data-seed``."""
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, metavar="PATH",
-                   help="PID data set (.npz from generate-data); if the file does not exist, the dithered data set "
-                        f"(generate-data with --data-seed) is generated there first (default: {DEFAULT_DATA})")
-    p.add_argument("--out", type=Path, default=Path("agents/weights"), metavar="DIR",
-                   help="folder for rnn_translational.* and rnn_rotational.* (default: agents/weights)")
+                   help=f"PID data set, a .npz from generate-data; it must exist unless --generate-data is given "
+                        f"(default: {DEFAULT_DATA})")
+    p.add_argument("--generate-data", action="store_true",
+                   help="if --data does not exist, generate the dithered PID data set there first (a few minutes)")
+    p.add_argument("--data-seed", type=int, default=0, help="seed of the data set --generate-data makes (default: 0)")
+
+
+def checked_data(args: argparse.Namespace) -> Path:
+    """The ``--data`` path, generated first only when asked (``UsageError`` otherwise)."""
+    path = Path(args.data)
+    if path.suffix.lower() != ".npz":
+        raise UsageError(f"--data must be a .npz file from generate-data, got {path.name!r}")
+    if path.is_dir():
+        raise UsageError(f"--data {path} is a folder; give the .npz file")
+    if not path.exists():
+        if not args.generate_data:
+            raise UsageError(f"--data {path} does not exist; make it with 'quad-formation generate-data --out {path}' "
+                             "or pass --generate-data")
+        from .options import check_output
+
+        check_output(path, "file", (".npz",), option="--data")
+    return ensure_data(path, "dithered", args.data_seed, not getattr(args, "quiet", False))
+
+
+def add_train_rnn(p: argparse.ArgumentParser) -> None:
+    add_data_options(p)
+    p.add_argument("--out", type=Path, default=Path("runs/rnn"), metavar="DIR",
+                   help="folder for rnn_translational.* and rnn_rotational.* (default: runs/rnn; the shipped "
+                        "weights are made with --out agents/weights)")
     p.add_argument("--seed", type=int, default=0, help="training seed (init, shuffling; default: 0)")
-    p.add_argument("--data-seed", type=int, default=0, help="seed of the generated data set if --data is missing")
     p.add_argument("--max-time", type=positive_float, default=DEFAULT_MAX_TIME_S, metavar="SECONDS",
                    help=f"wall-clock budget per subsystem (default: {DEFAULT_MAX_TIME_S:g})")
     p.add_argument("--subsystem", choices=("both", "translational", "rotational"), default="both",
@@ -116,7 +143,7 @@ def run_train_rnn(args: argparse.Namespace) -> int:
     import shlex
 
     command = " ".join(["quad-formation", *map(shlex.quote, sys.argv[1:])])
-    data = ensure_data(args.data, "dithered", args.data_seed, not args.quiet)
+    data = checked_data(args)
     subs = ("translational", "rotational") if args.subsystem == "both" else (args.subsystem,)
     t0 = time.perf_counter()
     for sub in subs:
@@ -136,9 +163,7 @@ def add_predict_report(p: argparse.ArgumentParser) -> None:
                    help="folder for fig9_table.md, fig9_prediction.png, fig9_report.json (default: results/fig9)")
     p.add_argument("--weights", type=Path, default=None, metavar="DIR",
                    help="folder with rnn_*.safetensors/json, optionally fnn_* (default: the shipped agents/weights)")
-    p.add_argument("--data", type=Path, default=DEFAULT_DATA, metavar="PATH",
-                   help=f"PID data set with its .json; the dithered set is generated if missing "
-                        f"(default: {DEFAULT_DATA})")
+    add_data_options(p)
     p.add_argument("--train-fnn", action="store_true",
                    help="train the feed-forward baseline here (one-step, ~10 s) instead of loading fnn_* weights")
 
@@ -146,7 +171,7 @@ def add_predict_report(p: argparse.ArgumentParser) -> None:
 def run_predict_report(args: argparse.Namespace) -> int:
     from agents.lab.prediction_report import fig9_report
 
-    data = ensure_data(args.data)
+    data = checked_data(args)
     rep = fig9_report(args.out, weights_dir=args.weights, data=data, train_fnn=args.train_fnn)
     print(rep["table_markdown"])
     print()
@@ -160,7 +185,7 @@ def run_predict_report(args: argparse.Namespace) -> int:
 
 COMMANDS = (
     Subcommand("train-rnn", "train the dynamical RNN predictors of both subsystems (RNN-DE-MPC)",
-               add_train_rnn, run_train_rnn),
+               add_train_rnn, run_train_rnn, output="dir"),
     Subcommand("predict-report", "Fig. 9: RNN, FNN, nominal and oracle models against the noise floor",
-               add_predict_report, run_predict_report),
+               add_predict_report, run_predict_report, output="dir"),
 )

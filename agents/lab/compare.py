@@ -303,9 +303,10 @@ def compare_figures(study: Study, out_dir: str | Path, dpi: int = 100) -> list[P
         if rec is None:
             continue
         records[label(pol)] = rec
-        paths += plots.save_figures(rec, out, prefix=f"{pol}_seed{seed}_", dpi=dpi)
-    if records:
-        paths.append(plots.save_overlay(records, out / f"overlay_seed{seed}.png", dpi=dpi))
+        paths += plots.save_figures(rec, out, prefix=f"{pol}_{res.scenario}_seed{seed}_", dpi=dpi)
+    if records:  # the evaluate command's scheme: <policy>_<scenario>_seed<k>_<figure>; "compare" for all policies
+        name = f"compare_{study.cases[0].scenario}_seed{seed}_overlay.png"
+        paths.append(plots.save_overlay(records, out / name, dpi=dpi))
     return paths
 
 

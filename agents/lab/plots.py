@@ -62,7 +62,7 @@ def formation_3d(record: EpisodeRecord, title: str = "3-D formation flight", sna
     n = record.n_quads
     colors = _colors(n)
     for i in range(n):
-        label = f"quad {i + 1}" + (" (leader)" if i == record.leader else "")
+        label = f"quad_{i}" + (" (leader)" if i == record.leader else "")
         ax.plot(*pos[:, i].T, color=colors[i], lw=1.4, label=label)
         ax.plot(*record.path_positions[:, i].T, color=colors[i], lw=0.8, ls="--")
         ax.scatter(*pos[0, i], color=colors[i], marker="o", s=18)
@@ -98,7 +98,7 @@ def states_vs_reference(record: EpisodeRecord, quad: int | None = None, title: s
         ax.set_ylabel(f"${name}$ [deg]")
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(fontsize="small")
-    fig.suptitle(title or f"quad {q + 1}{' (leader)' if q == record.leader else ''}: positions and attitudes")
+    fig.suptitle(title or f"quad_{q}{' (leader)' if q == record.leader else ''}: positions and attitudes")
     return fig
 
 
@@ -117,8 +117,8 @@ def relative_errors(record: EpisodeRecord, title: str = "relative tracking error
         d_att = np.degrees(att[:, i] - att[:, lead])
         d_pos = pos[:, i] - pos[:, lead] - offsets[i]
         for c in range(3):
-            axes[0, c].plot(t, d_att[:, c], color=colors[i], lw=1.0, label=f"quad {i + 1}")
-            axes[1, c].plot(t, d_pos[:, c], color=colors[i], lw=1.0, label=f"quad {i + 1}")
+            axes[0, c].plot(t, d_att[:, c], color=colors[i], lw=1.0, label=f"quad_{i}")
+            axes[1, c].plot(t, d_pos[:, c], color=colors[i], lw=1.0, label=f"quad_{i}")
     for c in range(3):
         axes[0, c].set_ylabel(f"$\\Delta{ANGLES[c]}$ [deg]")
         axes[1, c].set_ylabel(f"$\\Delta {AXES[c]}$ [m]")
@@ -145,7 +145,7 @@ def inputs(record: EpisodeRecord, quad: int | None = None, title: str | None = N
             ax.axhline(bound, color="0.4", ls=":", lw=0.8)
         ax.set_title(INPUTS[j], fontsize="medium")
         ax.set_xlabel("t [s]")
-    fig.suptitle(title or f"quad {q + 1}: applied inputs")
+    fig.suptitle(title or f"quad_{q}: applied inputs")
     return fig
 
 
@@ -170,7 +170,7 @@ def overlay(records: Mapping[str, EpisodeRecord], quad: int | None = None, title
     for ax in axes[2:]:
         ax.set_xlabel("t [s]")
     axes[0].legend(fontsize="small")
-    fig.suptitle(title or f"quad {q + 1}: controllers compared")
+    fig.suptitle(title or f"quad_{q}: controllers compared")
     return fig
 
 

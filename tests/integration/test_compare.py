@@ -71,9 +71,13 @@ def test_compare_smoke(runs):
     data = json.loads((folder / "compare.json").read_text())
     assert set(data["results"]["paper"]) == {"pid", "mpc"} and data["seeds"] == [0]
     assert data["environment"]["packages"]["numpy"] and data["environment"]["cpu_count"]
-    for name in ("overlay_seed0.png", "pid_seed0_formation_3d.png", "mpc_seed0_relative_errors.png",
-                 "pid_paper_seed0.npz", "mpc_paper_summary.json", "compare_table.md"):
+    names = ("compare_paper_seed0_overlay.png", "pid_paper_seed0_formation_3d.png",
+             "mpc_paper_seed0_relative_errors.png", "pid_paper_seed0.npz", "mpc_paper_summary.json", "compare_table.md")
+    for name in names:
         assert (folder / name).exists(), name
+    manifest = json.loads((folder / "manifest.json").read_text())  # the run records what it wrote
+    assert set(names) <= {f["path"] for f in manifest["files"]}
+    assert manifest["command"].startswith("quad-formation compare")
     # common random numbers: both controllers flew the same seed for the same number of steps
     steps = {p: r["episodes"][0]["steps"] for p, r in data["results"]["paper"].items()}
     assert steps == {"pid": 12, "mpc": 12}
