@@ -19,10 +19,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from .config import ANY_N_SCENARIOS, SCENARIOS, EnvConfig, PublicConfig, RewardWeights, make_config
-from .parallel_env import QuadFormationParallelEnv
-from .params import Disturbance, Limits, PlantEffects, QuadParams
-from .rewards import CRASH_REASONS, INFO_REWARD_KEYS
+from .numba_cache import invalidate_stale_caches
+
+invalidate_stale_caches()  # before any kernel module is imported (see numba_cache)
+
+from .config import ANY_N_SCENARIOS, SCENARIOS, EnvConfig, PublicConfig, RewardWeights, make_config  # noqa: E402
+from .parallel_env import QuadFormationParallelEnv  # noqa: E402
+from .params import Disturbance, Limits, PlantEffects, QuadParams  # noqa: E402
+from .rewards import CRASH_REASONS, INFO_REWARD_KEYS  # noqa: E402
 
 __version__ = "0.2.0"
 
