@@ -19,7 +19,7 @@ from gymnasium import spaces
 
 from .observations import OBS_BOUND
 from .parallel_env import QuadFormationParallelEnv
-from .rewards import INFO_REWARD_KEYS
+from .rewards import INFO_REWARD_KEYS, team_reward
 
 
 class QuadFormationTeamEnv(gym.Env):
@@ -97,12 +97,10 @@ class QuadFormationTeamEnv(gym.Env):
         truncated = any(truncs.values()) and not terminated
         info: dict[str, Any] = {"agents": infos}
         for key in INFO_REWARD_KEYS:
-            total = 0.0
-            for agent_info in infos.values():
-                total += agent_info[key]
-            info[key] = total
+            info[key] = float(team_reward([agent_info[key] for agent_info in infos.values()]))
         info["action_clipped"] = any(i["action_clipped"] for i in infos.values())
-        return self.par.observation_array.reshape(-1), float(sum(rewards.values())), terminated, truncated, info
+        reward = float(team_reward(list(rewards.values())))
+        return self.par.observation_array.reshape(-1), reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         return self.par.render()

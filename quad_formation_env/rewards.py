@@ -160,6 +160,17 @@ def pair_terms_nb(states, alive, reasons, adjacency, settings, raw, counts):
                 counts[i, C_COMM_LOSSES] += 1
 
 
+def team_reward(per_agent) -> np.ndarray:
+    """Team total of per-agent values ``(..., N) -> (...)``: float64 additions left to right in agent
+    order, so the single env, the Gymnasium team env and the vector env agree bit for bit on every
+    Python version (``sum()`` of floats is compensated from Python 3.12 on)."""
+    r = np.asarray(per_agent, dtype=np.float64)
+    total = np.zeros(r.shape[:-1])
+    for i in range(r.shape[-1]):
+        total = total + r[..., i]
+    return total
+
+
 def violation_count(states: np.ndarray, limits) -> np.ndarray:
     """Table 2 state-constraint components violated, ``(...,)`` int in 0..6, for ``states (..., 12)``:
     ``|phi|, |theta| > roll_pitch_rad``, ``|psi| > yaw_rad``, each ``|rate| > rate_radps``

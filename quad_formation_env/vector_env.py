@@ -53,7 +53,7 @@ from gymnasium.vector.utils import batch_space
 from .config import EnvConfig, config_keywords, make_config, unexpected_keywords
 from .core import SwarmCore, from_normalized
 from .observations import OBS_BOUND
-from .rewards import INFO_REWARD_KEYS
+from .rewards import INFO_REWARD_KEYS, team_reward
 
 
 def make_env_config(scenario: str = "paper", config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
@@ -211,10 +211,7 @@ class QuadFormationVectorEnv(VectorEnv):
         rewards = np.zeros(m)
         terminated = np.zeros(m, dtype=bool)
         truncated = np.zeros(m, dtype=bool)
-        total = 0.0
-        for i in range(self._n):  # agent order, as the single env's sum() over its reward dict
-            total = total + out["rewards"][:, i]
-        rewards[stepping] = total[stepping]
+        rewards[stepping] = team_reward(out["rewards"])[stepping]  # as the team env's total
         term = out["terminated"].any(-1)
         trunc = out["truncated"].any(-1) & ~term
         self._elapsed[stepping] += 1

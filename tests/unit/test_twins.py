@@ -55,3 +55,13 @@ def test_violation_count_twin_matches(rng):
     np.testing.assert_array_equal(got, want)
     assert want.min() == 0 and want.max() >= 4  # the draw exercises the range
     assert violation_count(np.zeros(STATE_DIM), limits) == 0
+
+
+def test_team_reward_is_a_plain_sum_in_agent_order():
+    from quad_formation_env.rewards import team_reward
+
+    r = [1e16, 1.0, -1e16, 1.0]
+    want = ((1e16 + 1.0) + -1e16) + 1.0  # left to right, no compensation (math.fsum would give 2.0)
+    assert team_reward(r) == want
+    batch = np.array([r, r[::-1]])
+    np.testing.assert_array_equal(team_reward(batch), [team_reward(r), team_reward(r[::-1])])
