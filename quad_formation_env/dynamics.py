@@ -308,11 +308,6 @@ def step(
     return out.reshape(batch + (STATE_DIM,))
 
 
-def rk4_step(state, u, h_s, params, effects=None, wind_mps=None) -> np.ndarray:
-    """One RK4 step of length ``h_s``; ``step`` with one substep and no noise."""
-    return step(state, u, params, h_s, 1, effects, wind_mps)
-
-
 def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_mps=None):
     x0 = np.asarray(x0, dtype=np.float64)
     u_seq = np.asarray(u_seq, dtype=np.float64)
@@ -355,10 +350,9 @@ def _subsystem_derivative(kind, x, u, params, effects, omega_r, wind_mps):
 
 
 def translational_derivative(x_zeta, u_zeta, params, effects: PlantEffects | None = None, wind_mps=None):
-    """d/dt x^zeta ``(..., 6)`` for ``u^zeta = [U1, u_x, u_y] (..., 3)`` and a ``(3,)`` wind."""
+    """d/dt x^zeta ``(..., 6)`` for ``u^zeta = [U1, u_x, u_y] (..., 3)`` and a ``(3,)`` wind.
+
+    Test oracle: the closed translational subsystem the MPC predicts with, checked against
+    the full ``derivative`` (tests/unit/test_dynamics.py); no production caller."""
     return _subsystem_derivative(TRANSLATIONAL_KIND, x_zeta, u_zeta, params, effects, 0.0, wind_mps)
 
-
-def rotational_derivative(x_eta, u_eta, params, effects: PlantEffects | None = None, omega_r: float = 0.0):
-    """d/dt x^eta ``(..., 6)`` for ``u^eta = [U2, U3, U4] (..., 3)``; ``omega_r`` see ``PlantEffects``."""
-    return _subsystem_derivative(ROTATIONAL_KIND, x_eta, u_eta, params, effects, omega_r, None)

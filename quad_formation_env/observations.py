@@ -85,10 +85,6 @@ class ObservationLayout:
             return part.reshape(part.shape[:-1] + (-1, 3))
         return part
 
-    def neighbor_index(self, agent: int) -> np.ndarray:
-        """(N-1,) quad indices of the neighbour rows in agent ``agent``'s observation."""
-        return np.delete(np.arange(self.n_quads), agent)
-
 
 def neighbor_indices(n_quads: int) -> np.ndarray:
     """(N, N-1) index of the other quads, in order, for each agent."""

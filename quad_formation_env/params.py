@@ -179,10 +179,6 @@ class PlantEffects:
             inertia_scale=max(1.0 + factor * (self.inertia_scale - 1.0), 1e-3),
         )
 
-    @property
-    def is_nominal(self) -> bool:
-        return self == PlantEffects(gust_tau_s=self.gust_tau_s)
-
 
 @dataclass(frozen=True)
 class Disturbance:

@@ -32,12 +32,8 @@ RATES = [PHIDOT, THETADOT, PSIDOT]
 
 SUB_OUTPUT = [0, 2, 4]
 """Output indices within one 6-dim subsystem state (C^zeta = C^eta selects them)."""
-SUB_RATE = [1, 3, 5]
-"""Velocity indices within one 6-dim subsystem state."""
 
 U1, U2, U3, U4 = range(4)
-TORQUES = slice(1, 4)
-"""u^eta = [U2, U3, U4] within u."""
 
 STATE_NAMES = ("x", "xdot", "y", "ydot", "z", "zdot", "phi", "phidot", "theta", "thetadot", "psi", "psidot")
 INPUT_NAMES = ("U1", "U2", "U3", "U4")
@@ -52,33 +48,15 @@ def wrap_angle(angle_rad):
 wrap_angle_nb = njit(cache=True, nogil=True, error_model="numpy")(wrap_angle)
 
 
-def position(state: np.ndarray) -> np.ndarray:
-    """(..., 3) position [m]."""
-    return state[..., POSITION]
-
-
-def velocity(state: np.ndarray) -> np.ndarray:
-    """(..., 3) velocity [m/s]."""
-    return state[..., VELOCITY]
-
-
-def attitude(state: np.ndarray) -> np.ndarray:
-    """(..., 3) Euler angles (phi, theta, psi) [rad]."""
-    return state[..., ATTITUDE]
-
-
-def rates(state: np.ndarray) -> np.ndarray:
-    """(..., 3) Euler angle rates [rad/s]."""
-    return state[..., RATES]
-
-
 def pack_state(
     position_m: np.ndarray,
     velocity_mps: np.ndarray | None = None,
     attitude_rad: np.ndarray | None = None,
     rates_radps: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Assemble ``(..., 12)`` states from ``(..., 3)`` parts (missing parts are zero)."""
+    """Assemble ``(..., 12)`` states from ``(..., 3)`` parts (missing parts are zero).
+
+    A helper for tests and examples; the env and the controllers index with the constants above."""
     position_m = np.asarray(position_m, dtype=float)
     out = np.zeros(position_m.shape[:-1] + (STATE_DIM,))
     out[..., POSITION] = position_m

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from agents.rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
+from quad_formation_env.state import SUB_OUTPUT
 
 from . import identification as ident
 
@@ -45,7 +46,6 @@ OPEN_HORIZON = 3
 """Steps ahead reported on the open-loop segments."""
 OUTPUT_NAMES = {"translational": ("x", "y", "z"), "rotational": ("phi", "theta", "psi")}
 OUTPUT_UNITS = {"translational": "m", "rotational": "rad"}
-OUTPUT_IDX = (0, 2, 4)
 FNN_SEED = 0
 MODELS = ("RNN", "RNN+online", "FNN", "nominal", "oracle")
 CHECKED = ("RNN", "RNN+online", "FNN")
@@ -171,7 +171,7 @@ def fig9_report(out_dir: str | Path, weights_dir: str | Path | None = None, data
         preds = {m: np.asarray(f(*flat)).reshape(y.shape) for m, f in fns.items()}
         preds["RNN+online"] = online_rollouts(rnn_w[sub], s_te, u_te, hmax)
         ox0, ou, oy, ons = _open_windows(s_te, u_te, ol_te, ns_te)
-        cols = list(OUTPUT_IDX)
+        cols = list(SUB_OUTPUT)
         rm: dict[str, dict[str, list[float]]] = {}
         for m in MODELS:
             r = rmse_by_horizon(preds[m], y)
@@ -272,7 +272,7 @@ def _plot(traces, result, path: Path) -> Path:
     for r, sub in enumerate(SUBSYSTEMS):
         tr = traces[sub]
         t = 0.25 * (np.arange(len(tr["measured"])) + 3)
-        for c, (i, name) in enumerate(zip(OUTPUT_IDX, OUTPUT_NAMES[sub], strict=True)):
+        for c, (i, name) in enumerate(zip(SUB_OUTPUT, OUTPUT_NAMES[sub], strict=True)):
             ax = axes[r, c]
             ax.plot(t, tr["measured"][:, i], "k-", lw=1.5, label="measured")
             for m in MODELS:
