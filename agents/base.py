@@ -51,6 +51,14 @@ class PolicyBase:
         """Env configuration fields this policy needs (action mode, control rate)."""
         return {}
 
+    @classmethod
+    def loops(cls, **kwargs: Any) -> str:
+        """One line naming this policy's loops and their rates (for the comparison tables)."""
+        mode = cls.env_overrides(**kwargs).get("action_mode")
+        if mode == "translational":
+            return "outer 4 Hz / built-in attitude PD at the physics rate (100 Hz)"
+        return "[U1..U4] at the env's control rate"
+
     def reset(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)
 

@@ -194,6 +194,19 @@ class ConventionalMPC(PolicyBase):
             out["preview_steps"] = need["preview_steps"]
         return out
 
+    @classmethod
+    def loops(cls, **kwargs: Any) -> str:
+        """Its loops and rates, one line (e.g. for the comparison tables)."""
+        kw = {k: v for k, v in kwargs.items() if k not in ("predictor", "weights_dir", "adapt", "adapt_config")}
+        mpc_config, hierarchy = kw.pop("mpc_config", None), kw.pop("hierarchy", None)
+        if hierarchy is None and mpc_config is None:
+            hierarchy = cls.default_hierarchy
+        m = _settings(mpc_config, hierarchy, kw)
+        outer = f"translational DE-MPC {m.translational_hz:g} Hz"
+        if m.inner_loop == "builtin":
+            return f"{outer} / built-in attitude PD 100 Hz"
+        return f"{outer} / rotational DE-MPC {m.rotational_hz:g} Hz (limits: {m.rate_limits})"
+
     # ------------------------------------------------------------ setup
 
     def _setup(self) -> None:

@@ -9,7 +9,9 @@ paper's f_s = 4 Hz (``translational_hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16
 - ``"fast"``: a rotational DE-MPC (eqs. 12, 15) at ``rotational_hz`` (20 Hz) with its own horizon,
   DE budget, warm start and compiled cost; the env runs at that rate, the translational MPC
   every ``rotational_hz / translational_hz`` steps;
-- ``"paper"``: the paper's literal hierarchy, both MPCs at 4 Hz with Table 3's budget.
+- ``"paper"``: the paper's literal hierarchy, both MPCs at 4 Hz with Table 3's budget and horizons,
+  exactly the first release's MPC (its "delay" tilt model, R = I, Table 2 rate penalties, no
+  terminal cost).
 
 Rate limits (``rate_limits``): eqs. (12b)/(15) constrain the rotational *outputs* (angles) only
 (``"angles"``); ``"table2"`` also penalizes predicted Euler rates outside Table 2 (1 rad/s) with
@@ -64,8 +66,10 @@ class MPCConfig:
     """H_u, inputs optimized; the last is held to H_p (section 7.2)."""
     q_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """Diagonal of Q^zeta on the position error [1/m^2] (Table 3: I)."""
-    r_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of R^zeta on the moves of [U1, u_x, u_y] (Table 3: I)."""
+    r_translational: tuple[float, float, float] = (1.0, 3.0, 3.0)
+    """Diagonal of R^zeta on the moves of [U1, u_x, u_y] (Table 3: I). Deviation: tilt moves weigh 3,
+    which halves the rate peaks the inner loop makes of tilt steps (built-in loop, seeds 100-102:
+    Table 2 rate violations 11 % -> 3 % of the rate samples at equal IAE; weight 10: 0.8 %, IAE +20 %)."""
     q_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """Diagonal of Q^eta on the attitude error [1/rad^2] (Table 3: I)."""
     r_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
@@ -83,11 +87,14 @@ class MPCConfig:
     relative to the tilt range); (1, 1, 1): raw physical units, which Table 3 leaves implicit."""
     du_scale_rotational: tuple[float, float, float] | None = None
     """Same for [U2, U3, U4]: None = by the angle change over one period [rad]; (1, 1, 1) = N m."""
-    tilt_lag: str = "delay"
+    tilt_lag: str = "trapezoid"
     """Translational model of the rotational loop's lag: the tilt (u_x, u_y) planned for step
     k + j is reached at k + j + 1. "delay": each period sees the tilt at its start (period 0 the
-    measured one); "trapezoid": the mean of the tilts at its start and end; "none": the paper's
-    literal model (the tilt acts at once), with which the 4 Hz hierarchy oscillates."""
+    measured one; the paper hierarchy's, whose 4 Hz rotational MPC needs the period);
+    "trapezoid" (default): the mean of the tilts at its start and end (a fast inner loop ramps
+    the tilt over the period; seeds 100-102: -7 % IAE and -20 % violations against "delay" over the
+    built-in loop); "none": the paper's literal model (the tilt acts at once), with which the
+    translational loop oscillates (IAE x4 over the built-in loop)."""
     rho: float = 0.5
     """Input-move penalty factor rho (Table 3)."""
     mu: float = 1.0
@@ -269,7 +276,8 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
 HIERARCHIES: dict[str, dict[str, Any]] = {
     "builtin": {"inner_loop": "builtin"},
     "fast": {"inner_loop": "mpc", "rotational_hz": 20.0},
-    "paper": {"inner_loop": "mpc", "rotational_hz": 4.0, "rate_limits": "table2", "terminal_scale": 0.0},
+    "paper": {"inner_loop": "mpc", "rotational_hz": 4.0, "rate_limits": "table2", "terminal_scale": 0.0,
+              "tilt_lag": "delay", "r_translational": (1.0, 1.0, 1.0)},
 }
 """Named hierarchies (module docstring): ``MPCConfig`` field values over the defaults."""
 

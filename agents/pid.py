@@ -34,8 +34,14 @@ frequency 4 rad/s (re-deriving deadbeat gains there would saturate the torques).
 - ``"tuned"`` (``CascadedPID`` default). Attitude: ``kp = (16, 16, 7.84)`` [1/s^2],
   ``kd = (6, 6, 4.62)`` [1/s], ``ki = 0``. Position: ``kp = 1.5`` [1/s^2], ``kd = 2.5`` [1/s],
   ``ki = (0.2, 0.2, 0.4)`` [1/s^3], integral bound (2, 2, 3) m/s^2, tilt cap 0.8 rad.
-- ``"tuned_translational"`` (``TranslationalPID`` default). Position: ``kp = 0.7``,
-  ``kd = 3.0``, ``ki = (0.1, 0.1, 0.2)``, tilt cap 0.6 rad (the built-in loop's cap).
+- ``"tuned_translational"`` (``TranslationalPID`` default, over the built-in attitude loop at
+  100 Hz). Position: ``kp = 1.5``, ``kd = 3.0``, ``ki = (0.2, 0.2, 0.4)``, tilt cap 0.6 rad (the
+  built-in loop's cap).
+- ``"fast"`` (``FastCascadedPID``: position loop 4 Hz, attitude PID 20 Hz). Position: ``kp = 1.5``,
+  ``kd = 2.5``, ``ki = (0.2, 0.2, 0.4)``, tilt cap 0.6 rad; attitude ``from_pole(0.4, 0.05,
+  yaw_pole=0.6)`` (kp 144, kd 20.4 for roll and pitch).
+- ``"fast_rate_limited"`` (``RateLimitedPID``): ``"fast"`` with the implied rate setpoint clamped
+  to Table 2's 1 rad/s (``max_rate_radps``).
 - ``"datagen"`` (``agents.lab.datagen``): gentle and rate-limited, to keep the training data inside
   Table 2: position ``kp = 0.6, kd = 1.6, ki = (0.1, 0.1, 0.2)``, tilt cap 0.4 rad; attitude
   poles at 0.3 with the rate setpoint clamped to 0.7 rad/s.
@@ -53,16 +59,20 @@ checked on the env itself: paper scenario (5 quads, disturbances and plant effec
 Deadbeat attitude was best by far (pole 0.07 already costs ~18 % IAE, a 1 rad/s rate clamp ~85 %);
 attitude ``ki`` and yaw-from-measurement made no measurable difference, so they are off.
 ``kd = 3.0`` gave 4 % lower IAE than 2.5 but 40 % more rate-constraint violations, so 2.5 was
-kept. For ``TranslationalPID`` the built-in attitude loop (PD, 4 rad/s, critically damped) is
-the bottleneck: stiffer outer loops resonate, so its best is ``kp = 0.7, kd = 3`` (IAE about
-three times the cascaded PID's; with a stiffer built-in loop, ``attitude_gains`` kp = 64,
-kd = 16, an outer loop with kp = 1.5, kd = 2.5 reached IAE ~1.8 in the private grid).
+kept. (3) The sets of the fast inner loops (issue 11) were chosen by one rule applied to every
+controller of the comparison tables: the least mean IAE on seeds 100-102 whose Table 2 rate
+violations stay under 5 % of the rate samples. ``"tuned_translational"`` over the stiffer built-in
+loop (``AttitudeGains`` defaults, 10 rad/s): grid ``kp`` {1, 1.2, 1.5, 2} x ``kd`` {2, 2.5, 3, 3.5}:
+IAE 1.55 with 102 of 3000 rate samples violated (``kd = 3.5``: 1.61, 190). ``"fast"``: attitude pole
+{0.4, 0.5, 0.6} x (``kp``, ``kd``) {(1.5, 2.5), (1.5, 3), (2, 3)}: IAE 1.66 (114 violations); pole 0.5
+with ``kp = 2, kd = 3`` reached 1.44 but with 173. The rate-limited variant: 2.01 (92) at the same
+gains; the clamp barely reduces violations at 20 Hz (they come from the noise kicks), it costs IAE.
 
 Measured on the paper scenario, seeds 0-9 (``quad-formation evaluate --policy pid --seeds 0-9``):
 ``"tuned"``: IAE 2.19 +- 0.21, formation RMSE 1.51 +- 0.08 m, path RMSE 1.41 +- 0.08 m, minimum
 distance 4.41 +- 0.37 m, no crash, collision or communication loss; the Euler rates exceed
 Table 2's 1 rad/s in ~16 % of the rate samples (the white noise alone kicks them by 0.3 rad/s
-per period). ``TranslationalPID``: IAE 6.9 +- 1.7, formation RMSE 2.67 m, path RMSE 2.67 m.
+per period). The other sets: see ``docs/results.md`` (``quad-formation compare``).
 
 The paper's ``k_p = 106.3, k_I = 530.9, k_D = 414.5`` do not fly this model at 4 Hz in any
 unit reading tried (acceleration units; force units divided by the mass or by ``m g``; as
@@ -180,8 +190,8 @@ TUNED_TRANSLATIONAL = PositionGains(kp=(1.5, 1.5, 1.5), kd=(3.0, 3.0, 3.0), ki=(
 DATAGEN_POSITION = PositionGains(kp=(0.6, 0.6, 0.6), kd=(1.6, 1.6, 1.6), ki=(0.1, 0.1, 0.2), max_tilt_rad=0.4)
 DATAGEN_ATTITUDE = AttitudePIDGains.from_pole(0.3, CONTROL_DT_S, yaw_pole=0.3, max_rate_radps=0.7)
 
-FAST_POSITION = PositionGains(kp=(1.5, 1.5, 1.5), kd=(3.0, 3.0, 3.0), ki=(0.2, 0.2, 0.4), max_tilt_rad=0.6)
-FAST_ATTITUDE = AttitudePIDGains.from_pole(0.5, 0.05, yaw_pole=0.6)
+FAST_POSITION = PositionGains(kp=(1.5, 1.5, 1.5), kd=(2.5, 2.5, 2.5), ki=(0.2, 0.2, 0.4), max_tilt_rad=0.6)
+FAST_ATTITUDE = AttitudePIDGains.from_pole(0.4, 0.05, yaw_pole=0.6)
 FAST_RATE_LIMITED_ATTITUDE = dataclasses.replace(FAST_ATTITUDE, max_rate_radps=1.0)
 
 GAIN_SETS: dict[str, GainSet] = {
@@ -304,6 +314,16 @@ class _PIDBase(PolicyBase):
     def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
         """The action mode this controller speaks."""
         return {"action_mode": cls.action_mode}
+
+    @classmethod
+    def loops(cls, **kwargs: Any) -> str:
+        """Its loops and rates, one line."""
+        if cls.action_mode == "translational":
+            return "position PID 4 Hz / built-in attitude PD 100 Hz"
+        att = cls.env_overrides(**kwargs).get("control_hz", 4.0)
+        gains = GAIN_SETS[kwargs.get("gains") or cls.default_gains].attitude
+        clamp = f", rate setpoint <= {gains.max_rate_radps:g} rad/s" if gains.max_rate_radps else ""
+        return f"position PID 4 Hz / attitude PID {att:g} Hz{clamp}"
 
     outer_hz: float | None = None
     """Rate of the position loop; None: every control step."""

@@ -1,23 +1,23 @@
-"""Benchmark section "mpc": the DE-MPC's compute time per control step, and its DE against scipy's.
+"""Benchmark section "mpc": team control CPU time per 0.25 s of simulated time, and the DE against scipy.
 
 Run through the driver, ``python scripts/benchmark.py mpc [--json PATH] [--repeats 7]``, or
 standalone, ``python scripts/bench_mpc.py [--json PATH]``. Figures (after a warm-up; medians):
 
-- ``team_step_ms``: ``ConventionalMPC.act`` for the whole 5-quad team at the paper's settings
-  (Table 3: NP = 50, NC = 50, both subsystems, all agents batched), wall clock
-  (``time.perf_counter``), replaying the observations of an MPC flight of the ``paper``
-  scenario (so warm starts and compensation evolve as in flight). ``team_step_cpu_ms``: the
-  same steps in process CPU time (``time.process_time``); on a loaded shared machine the wall
-  figure includes time the process waited for a core.
+- ``period_cpu_ms[name]``: for each MPC of ``CONTROLLERS`` (conventional and RNN-DE-MPC, over the
+  built-in attitude loop and over the 20 Hz rotational DE-MPC), the process CPU time
+  (``time.process_time``) of ``act`` for the whole 5-quad team summed over one translational
+  period (0.25 s of simulated time: one ``act`` at 4 Hz, five at 20 Hz), i.e. every solve of both
+  loops; replaying the observations of a flight of the ``paper`` scenario (so warm starts and
+  compensation evolve as in flight). ``period_wall_ms``: the same in wall clock (on a loaded
+  shared machine it includes time the process waited for a core).
 - ``cost_call_us`` / ``de_overhead_us``: one compiled cost evaluation of the 5 x 50 translational
-  population, and the rest of one DE generation (process CPU time; ``team_step`` decomposition).
-  ``scipy_ratio_cpu``: the scipy ratio in CPU time.
+  population, and the rest of one DE generation (process CPU time).
 - ``scipy_ratio``: one agent's translational problem (taken from the same flight) solved by
   ``agents.de.minimize`` (adaptive, NP = 50, 50 generations, cold start) and by
   ``scipy.optimize.differential_evolution`` (``vectorized=True``, ``updating="deferred"``,
   the same 50 individuals from the same uniform initial population, ``maxiter=50``,
-  ``polish=False``, ``tol=0``) on the same compiled cost: median scipy time / median ours.
-  ``ours_cost`` / ``scipy_cost``: median final costs over the problems and repeats.
+  ``polish=False``, ``tol=0``) on the same compiled cost: median scipy time / median ours
+  (``scipy_ratio_cpu`` in CPU time). ``ours_cost`` / ``scipy_cost``: median final costs.
 """
 
 from __future__ import annotations
@@ -34,10 +34,13 @@ import numpy as np
 
 STEPS_DEFAULT = 24
 PROBLEMS_DEFAULT = 8
+CONTROLLERS = ("mpc", "mpc_fast", "rnn_mpc", "rnn_mpc_fast")
+"""Registry names timed per 0.25 s (``agents.base.POLICIES``)."""
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--mpc-steps", type=int, default=STEPS_DEFAULT, help="control steps per timed repeat")
+    parser.add_argument("--mpc-steps", type=int, default=STEPS_DEFAULT,
+                        help="translational periods (0.25 s each) per timed repeat")
     parser.add_argument("--mpc-problems", type=int, default=PROBLEMS_DEFAULT,
                         help="translational problems for the scipy comparison")
 
@@ -58,7 +61,8 @@ def _record_flight(env, policy, n_steps: int, seed: int):
     return observations, problems
 
 
-def _time_team(policy, observations, seed: int) -> tuple[list[float], list[float]]:
+def _time_team(policy, observations, seed: int, per_period: int = 1) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of ``act`` summed over each block of ``per_period`` replayed steps."""
     policy.reset(seed=seed)
     wall, cpu = [], []
     for obs in observations:
@@ -66,7 +70,30 @@ def _time_team(policy, observations, seed: int) -> tuple[list[float], list[float
         policy.act(obs)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return wall, cpu
+    n = len(wall) // per_period * per_period
+    return ([sum(wall[i:i + per_period]) for i in range(0, n, per_period)],
+            [sum(cpu[i:i + per_period]) for i in range(0, n, per_period)])
+
+
+def _time_controller(name: str, periods: int, repeats: int) -> dict:
+    """CPU / wall ms per 0.25 s of one controller of the registry (median over periods and repeats)."""
+    import quad_formation_env as qfe
+    from agents.base import make_policy, policy_class
+
+    env = qfe.parallel_env(scenario="paper", **policy_class(name).env_overrides())
+    policy = make_policy(name, env.public_config)
+    spp = int(round(env.public_config.control_hz / 4.0))
+    _record_flight(env, policy, 2 * spp, seed=0)  # warm-up: compile and load every kernel
+    observations, _ = _record_flight(env, policy, periods * spp, seed=0)
+    env.close()
+    wall, cpu = [], []
+    for r in range(repeats):
+        w, c = _time_team(policy, observations, seed=r, per_period=spp)
+        wall += w
+        cpu += c
+    return {"cpu_ms": 1e3 * statistics.median(cpu), "wall_ms": 1e3 * statistics.median(wall),
+            "wall_ms_p90": 1e3 * float(np.percentile(wall, 90)), "steps_per_period": spp,
+            "loops": policy_class(name).loops()}
 
 
 def _solve_ours(problem, config, rng, init_pop):
@@ -102,19 +129,16 @@ def run(args) -> dict:
     steps = getattr(args, "mpc_steps", STEPS_DEFAULT)
     n_prob = getattr(args, "mpc_problems", PROBLEMS_DEFAULT)
     repeats = max(1, int(getattr(args, "repeats", 7)))
+    controllers = CONTROLLERS
     if getattr(args, "quick", False):
-        steps, n_prob, repeats = 4, 2, 1
+        steps, n_prob, repeats, controllers = 4, 2, 1, ("mpc", "mpc_fast")
+    timed = {name: _time_controller(name, steps, repeats) for name in controllers}
+
     env = qfe.parallel_env(scenario="paper", **ConventionalMPC.env_overrides())
     policy = ConventionalMPC(env.public_config)
-    _record_flight(env, policy, 2, seed=0)  # warm-up: compile and load every kernel
+    _record_flight(env, policy, 2, seed=0)  # warm-up
     observations, problems = _record_flight(env, policy, steps, seed=0)
     env.close()
-
-    wall, cpu = [], []
-    for r in range(repeats):
-        w, c = _time_team(policy, observations, seed=r)
-        wall += w
-        cpu += c
 
     # one generation's parts: the compiled cost on the 5 x 50 population, the rest of the DE
     policy.reset(seed=0)
@@ -161,9 +185,10 @@ def run(args) -> dict:
             sp_c.append(c)
     ours_ms, scipy_ms = 1e3 * statistics.median(ours_t), 1e3 * statistics.median(sp_t)
     return {
-        "team_step_ms": 1e3 * statistics.median(wall),
-        "team_step_cpu_ms": 1e3 * statistics.median(cpu),
-        "team_step_ms_p90": 1e3 * float(np.percentile(wall, 90)),
+        "period_cpu_ms": {k: v["cpu_ms"] for k, v in timed.items()},
+        "period_wall_ms": {k: v["wall_ms"] for k, v in timed.items()},
+        "period_wall_ms_p90": {k: v["wall_ms_p90"] for k, v in timed.items()},
+        "loops": {k: v["loops"] for k, v in timed.items()},
         "cost_call_us": cost_us,
         "de_overhead_us": de_over_us,
         "ours_problem_ms": ours_ms,
@@ -174,17 +199,19 @@ def run(args) -> dict:
         "scipy_cost": statistics.median(sp_c),
         "ours_cost_le_scipy_fraction": float(np.mean(np.array(ours_c) <= np.array(sp_c) + 1e-12)),
         "settings": {"n_quads": 5, "pop_size": cfg.pop_size, "generations": cfg.generations,
-                     "strategy": cfg.strategy, "steps": len(observations), "repeats": repeats,
+                     "strategy": cfg.strategy, "periods": steps, "repeats": repeats,
                      "problems": len(picks)},
     }
 
 
 def rows(result: dict) -> list[tuple[str, str]]:
     s = result["settings"]
-    return [
-        ("team control step, 5 quads, both subsystems (wall, median)", f"{result['team_step_ms']:.2f} ms"),
-        ("  same, process CPU time (median)", f"{result['team_step_cpu_ms']:.2f} ms"),
-        ("  same, wall, 90th percentile", f"{result['team_step_ms_p90']:.2f} ms"),
+    out = []
+    for name, cpu in result["period_cpu_ms"].items():
+        out += [(f"{name}: team control CPU per 0.25 s simulated ({result['loops'][name]})", f"{cpu:.2f} ms"),
+                (f"  {name}: same, wall (median / 90th percentile)",
+                 f"{result['period_wall_ms'][name]:.2f} / {result['period_wall_ms_p90'][name]:.2f} ms")]
+    return out + [
         ("  compiled cost, 5 x 50 translational candidates (CPU)", f"{result['cost_call_us']:.1f} us"),
         ("  DE bookkeeping per generation, the rest (CPU)", f"{result['de_overhead_us']:.1f} us"),
         ("one agent's translational problem, agents.de", f"{result['ours_problem_ms']:.2f} ms"),
@@ -193,8 +220,8 @@ def rows(result: dict) -> list[tuple[str, str]]:
                                                  f"{result['scipy_ratio_cpu']:.1f}x CPU"),
         ("  median final cost: ours / scipy", f"{result['ours_cost']:.4g} / {result['scipy_cost']:.4g}"),
         ("  problems where ours <= scipy", f"{100 * result['ours_cost_le_scipy_fraction']:.0f} %"),
-        ("settings", f"NP={s['pop_size']} NC={s['generations']} {s['strategy']}, {s['steps']} steps x "
-                     f"{s['repeats']} repeats, {s['problems']} problems"),
+        ("settings", f"translational NP={s['pop_size']} NC={s['generations']} {s['strategy']}, {s['periods']} "
+                     f"periods x {s['repeats']} repeats, {s['problems']} problems"),
     ]
 
 
@@ -207,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     result = run(args)
     for key, value in rows(result):
-        print(f"{key:<62} {value}")
+        print(f"{key:<100} {value}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2, default=float))
     return 0

@@ -32,10 +32,13 @@ from agents.lab.compare import (
     DEFAULT_SCALES,
     DEFAULT_SEEDS,
     GENERALIZATION_CASES,
+    HIERARCHY_POLICIES,
+    INNER_LOOP_POLICIES,
     SWEEP_POLICIES,
     Study,
     compare,
     compare_figures,
+    compare_tables,
     effects_overrides,
     generalize,
     mismatch_sweep,
@@ -43,7 +46,7 @@ from agents.lab.compare import (
 )
 from agents.lab.formatting import seed_text
 from agents.lab.plots import plot_bars, plot_sweep
-from agents.lab.tables import iae_table, metrics_table
+from agents.lab.tables import hierarchy_table, iae_table, metrics_table
 
 from .options import (
     Subcommand,
@@ -75,11 +78,13 @@ def _scale_list(text: str) -> list[float]:
     return values
 
 
-def _add_common(p: argparse.ArgumentParser, policies: Sequence[str], out: str, scenario: bool = True,
-                seeds: Sequence[int] = DEFAULT_SEEDS) -> None:
-    p.add_argument("--policies", type=_policy_list, default=list(policies), metavar="A,B,...",
-                   help=f"comma-separated registry names (default: {','.join(policies)}); a policy that cannot "
-                        "be loaded (missing module or weights) or cannot fly a condition is skipped with a warning")
+def _add_common(p: argparse.ArgumentParser, policies: Sequence[str] | None, out: str, scenario: bool = True,
+                seeds: Sequence[int] = DEFAULT_SEEDS, policies_help: str | None = None) -> None:
+    p.add_argument("--policies", type=_policy_list, default=None if policies is None else list(policies),
+                   metavar="A,B,...",
+                   help=f"comma-separated registry names (default: {policies_help or ','.join(policies)}); a policy "
+                        "that cannot be loaded (missing module or weights) or cannot fly a condition is skipped "
+                        "with a warning")
     p.add_argument("--seeds", type=parse_seeds, default=list(seeds), metavar="SEEDS",
                    help=f"env and policy seeds, the same for every policy (default: {seed_text(seeds)}; "
                         "e.g. 0-9)")
@@ -94,7 +99,12 @@ def _add_common(p: argparse.ArgumentParser, policies: Sequence[str], out: str, s
 
 
 def _add_compare(p: argparse.ArgumentParser) -> None:
-    _add_common(p, DEFAULT_POLICIES, "results/compare", seeds=COMPARE_SEEDS)
+    _add_common(p, None, "results/compare", seeds=COMPARE_SEEDS,
+                policies_help=f"two tables: {','.join(INNER_LOOP_POLICIES)} over the built-in attitude loop, "
+                              "then the --hierarchy against a PID with an attitude loop at the same rate")
+    p.add_argument("--hierarchy", choices=sorted(HIERARCHY_POLICIES), default="fast",
+                   help="the second table: 'fast' (rotational DE-MPC at 20 Hz vs a PID with a 20 Hz attitude loop, "
+                        "default) or 'paper' (the paper's literal hierarchy, both MPCs at 4 Hz, vs the 4 Hz PID)")
     p.add_argument("--fig9", action="store_true",
                    help="compute the Fig. 9 prediction report if --out has no current one (it trains the "
                         "feed-forward baseline: 1-3 min); without it a current report in --out is reused, if any")
@@ -135,7 +145,9 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def command_line(args: argparse.Namespace) -> str:
     """The explicit ``quad-formation`` command equivalent to ``args`` (recorded in the JSON)."""
-    parts = ["quad-formation", args.command, "--policies", ",".join(args.policies), "--seeds", seed_text(args.seeds)]
+    parts = ["quad-formation", args.command]
+    parts += ["--policies", ",".join(args.policies)] if args.policies else ["--hierarchy", args.hierarchy]
+    parts += ["--seeds", seed_text(args.seeds)]
     if getattr(args, "scenario", None) is not None:
         parts += ["--scenario", args.scenario]
     if getattr(args, "scales", None) is not None:
@@ -169,9 +181,15 @@ def _finish(study: Study, args: argparse.Namespace, table: str, figures: Callabl
 
 def _run_compare(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    study = compare(args.policies, args.scenario, args.seeds, _overrides(args), progress=not args.quiet)
-    for res in study.results[args.scenario].values():
-        res.save(args.out)
+    if args.policies:
+        studies = [compare(args.policies, args.scenario, args.seeds, _overrides(args), progress=not args.quiet)]
+    else:
+        studies = list(compare_tables(args.hierarchy, args.scenario, args.seeds, _overrides(args),
+                                      progress=not args.quiet))
+    for study in studies:
+        for res in study.results[args.scenario].values():
+            res.save(args.out)
+    study = studies[0]
 
     def figures(_: dict) -> list[Path]:
         paths = compare_figures(study, args.out)
@@ -181,7 +199,17 @@ def _run_compare(args: argparse.Namespace) -> int:
         study.settings["fig9_files"] = [p.name for p in fig9]
         return paths + fig9
 
-    return _finish(study, args, metrics_table(study.to_dict()), figures, t0)
+    if len(studies) == 1:
+        return _finish(study, args, metrics_table(study.to_dict()), figures, t0)
+    titles = ("Outer loops compared: every controller over the same inner loop (the env's built-in attitude PD "
+              "at 100 Hz)",
+              f"Full hierarchies compared ({args.hierarchy}): against a cascaded PID whose attitude loop runs at "
+              "the same rate")
+    code = 1
+    for i, (s, title) in enumerate(zip(studies, titles, strict=True)):
+        text = f"{title}, seeds {seed_text(args.seeds)}:\n\n{hierarchy_table(s.to_dict())}"
+        code = min(code, _finish(s, args, text, figures if i == 0 else (lambda _: []), t0))
+    return code
 
 
 def _run_sweep(args: argparse.Namespace) -> int:

@@ -59,6 +59,12 @@ COMPARE_SEEDS = (0, 1)
 """Seeds of ``compare`` by default: 2 keep it within 3 minutes here (module docstring)."""
 DEFAULT_SCALES = (0.0, 0.5, 1.0, 1.5, 2.0)
 """Plant-effects scale factors of the sweep (1 = the paper preset)."""
+INNER_LOOP_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "ppo")
+"""``compare``'s first table: every controller over the same inner loop, the env's built-in attitude
+loop at the physics rate (inner loop (a)); the PID is the reference of the paired ratios."""
+HIERARCHY_POLICIES = {"fast": ("pid_fast", "mpc_fast", "rnn_mpc_fast"), "paper": ("pid", "mpc_paper", "rnn_mpc_paper")}
+"""``compare``'s second table per ``--hierarchy``: the full hierarchy (b) against a cascaded PID whose
+attitude loop runs at the same rate ("fast": 20 Hz; "paper": the literal 4 Hz hierarchy)."""
 @dataclass(frozen=True)
 class Case:
     """One condition of a study: a label, a scenario preset and ``make_config`` overrides."""
@@ -203,13 +209,41 @@ def effects_overrides(scale: float | None) -> dict[str, Any]:
     return {} if scale is None else {"effects": PlantEffects.paper().scaled(float(scale))}
 
 
+def loop_texts(policies: Sequence[str]) -> dict[str, str]:
+    """``{policy: "its loops and rates"}`` (``PolicyBase.loops``; empty for a policy that cannot say)."""
+    from agents.base import policy_class
+
+    out = {}
+    for p in policies:
+        try:
+            out[p] = policy_class(p).loops()
+        except Exception:  # noqa: BLE001 -- a policy that cannot be loaded is reported when it is skipped
+            out[p] = ""
+    return out
+
+
 def compare(policies: Sequence[str] = DEFAULT_POLICIES, scenario: str = "paper",
             seeds: Sequence[int] = COMPARE_SEEDS, overrides: dict[str, Any] | None = None,
-            record: bool = True, progress: bool = True, log: Callable[[str], None] = print) -> Study:
+            record: bool = True, progress: bool = True, log: Callable[[str], None] = print,
+            kind: str = "compare") -> Study:
     """Every policy on one scenario with the same seeds (one case, labelled with the scenario)."""
     case = Case(scenario, scenario, dict(overrides or {}))
-    return run_study("compare", [case], policies, seeds, record=record, progress=progress, log=log,
-                     settings={"scenario": scenario, "overrides": case.overrides})
+    return run_study(kind, [case], policies, seeds, record=record, progress=progress, log=log,
+                     settings={"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(policies)})
+
+
+def compare_tables(hierarchy: str = "fast", scenario: str = "paper", seeds: Sequence[int] = COMPARE_SEEDS,
+                   overrides: dict[str, Any] | None = None, record: bool = True, progress: bool = True,
+                   log: Callable[[str], None] = print) -> tuple[Study, Study]:
+    """``compare``'s two tables: ``INNER_LOOP_POLICIES`` (kind "compare") and the hierarchy's
+    ``HIERARCHY_POLICIES`` (kind "compare_hierarchy"), same scenario and seeds."""
+    if hierarchy not in HIERARCHY_POLICIES:
+        raise ValueError(f"unknown hierarchy {hierarchy!r}; valid: {sorted(HIERARCHY_POLICIES)}")
+    first = compare(INNER_LOOP_POLICIES, scenario, seeds, overrides, record, progress, log)
+    second = compare(HIERARCHY_POLICIES[hierarchy], scenario, seeds, overrides, record, progress, log,
+                     kind="compare_hierarchy")
+    first.settings["hierarchy"] = second.settings["hierarchy"] = hierarchy
+    return first, second
 
 
 def mismatch_sweep(policies: Sequence[str] = SWEEP_POLICIES, scales: Sequence[float] = DEFAULT_SCALES,
@@ -310,5 +344,5 @@ def compare_figures(study: Study, out_dir: str | Path, dpi: int = 100) -> list[P
     return paths
 
 
-__all__ = ["Case", "Study", "compare", "compare_figures", "generalize", "mismatch_sweep", "prediction_figure",
-           "run_study"]
+__all__ = ["Case", "Study", "compare", "compare_tables", "compare_figures", "generalize", "mismatch_sweep",
+           "prediction_figure", "run_study"]

@@ -6,10 +6,15 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from .formatting import fmt
 
 LABELS = {"pid": "PID", "pid_translational": "PID (translational)", "mpc": "MPC (nominal model)",
-          "rnn_mpc": "RNN-DE-MPC", "ppo": "PPO"}
+          "rnn_mpc": "RNN-DE-MPC", "ppo": "PPO", "pid_fast": "PID (20 Hz attitude)",
+          "pid_rate_limited": "PID (20 Hz attitude, rate-limited)", "mpc_fast": "MPC (20 Hz rotational MPC)",
+          "mpc_paper": "MPC (paper: both 4 Hz)", "rnn_mpc_fast": "RNN-DE-MPC (20 Hz rotational MPC)",
+          "rnn_mpc_paper": "RNN-DE-MPC (paper: both 4 Hz)"}
 """Display names of the registry's policies."""
 PAPER_TABLE4 = {"rnn_mpc": 1.3983, "mpc": 2.3453}
 """The paper's Table 4 (IAE of eq. 48, one run, no seeds stated)."""
@@ -84,3 +89,46 @@ def iae_table(data: dict[str, Any], head: str = "condition") -> str:
 def _skip_notes(data: dict[str, Any], cases: Sequence[str]) -> str:
     notes = [f"- {label(p)} on {c}: skipped ({why})" for c in cases for p, why in data["skipped"].get(c, {}).items()]
     return ("\n\n" + "\n".join(notes)) if notes else ""
+
+
+def paired_ratio(result: dict[str, Any], reference: dict[str, Any], metric: str = "iae") -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean over seeds of ``metric / reference's metric`` on the same seed, and
+    its 95 % t interval (NaN bounds with one seed). Only seeds both results flew are paired."""
+    from scipy import stats
+
+    ref = {e["seed"]: number(e["metrics"][metric]) for e in reference["episodes"]}
+    r = np.array([number(e["metrics"][metric]) / ref[e["seed"]] for e in result["episodes"] if e["seed"] in ref])
+    if r.size == 0:
+        return math.nan, math.nan, math.nan
+    if r.size == 1 or not np.all(np.isfinite(r)):
+        return float(r.mean()), math.nan, math.nan
+    half = float(stats.t.ppf(0.975, r.size - 1) * r.std(ddof=1) / math.sqrt(r.size))
+    return float(r.mean()), float(r.mean()) - half, float(r.mean()) + half
+
+
+def hierarchy_table(data: dict[str, Any], case: str | None = None) -> str:
+    """Markdown: one row per policy with its loops and rates, IAE, the paired IAE ratio to the first
+    policy (the reference, 95 % interval), Table 2 violations (share of the rate samples) and the
+    other figures; every count on the scenario's 4 Hz grid."""
+    case = case or data["cases"][0]["label"]
+    results = data["results"][case]
+    loops = data["settings"].get("loops", {})
+    ref_name = next((p for p in data["policies"] if p in results), None)
+    rows = []
+    for p in data["policies"]:
+        if p not in results:
+            continue
+        res = results[p]
+        mean, lo, hi = paired_ratio(res, results[ref_name])
+        ratio = "1" if p == ref_name else (fmt(mean) if math.isnan(lo) else f"{fmt(mean)} [{lo:.2f}, {hi:.2f}]")
+        viol = number(res["summary"]["violations"]["mean"])
+        samples = res["summary"].get("rate_samples", {}).get("mean")
+        share = f" ({100 * viol / number(samples):.1f} %)" if samples else ""
+        rows.append([label(p), loops.get(p, ""), mean_std(res, "iae"), ratio, f"{fmt(viol)}{share}",
+                     mean_std(res, "formation_rmse_m"), mean_std(res, "min_pair_distance_m"),
+                     mean_std(res, "collisions"), mean_std(res, "crashes"), mean_std(res, "ms_per_period"),
+                     _done(res)])
+    head = ["controller", "loops (rates)", "IAE (eq. 48)", f"IAE / {label(ref_name)} (paired, 95 % CI)",
+            "Table 2 violations (share of rate samples)", "formation RMSE [m]", "min. distance [m]", "collisions",
+            "crashes", "control ms / 0.25 s", "completed"]
+    return _md(head, rows) + _skip_notes(data, [case])

@@ -13,6 +13,7 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from agents import base, cli
@@ -200,3 +201,51 @@ def test_fig9_hook_is_called_once_and_reused(tmp_path, monkeypatch):
     monkeypatch.setattr(compare_mod, "FIG9_HOOKS", (("no_such_fig9_module", "x"),))
     paths, note = compare_mod.prediction_figure(tmp_path / "out2")
     assert paths == [] and note.startswith("Fig. 9 skipped: no prediction-comparison function found")
+
+
+def test_compare_without_policies_prints_the_two_tables(tmp_path, capsys):
+    """No --policies: table 1 over the built-in inner loop, table 2 the hierarchy vs a PID at the same
+    rate; each row names its loops and rates, violations beside IAE, the paired ratio to the PID."""
+    code, out = _run(["compare", "--duration", "1", "--seeds", "0,1", "--no-plots", "--quiet", "--hierarchy", "paper",
+                      "--out", str(tmp_path)], capsys)
+    assert code == 0
+    t1, t2 = out.split("Full hierarchies compared")
+    assert "Outer loops compared" in t1 and "built-in attitude PD 100 Hz" in t1 and "PID (translational)" in t1
+    assert "IAE / PID (translational) (paired, 95 % CI)" in t1 and "share of rate samples" in t1
+    assert "rotational DE-MPC 4 Hz" in t2 and "attitude PID 4 Hz" in t2 and "MPC (paper: both 4 Hz)" in t2
+    first = json.loads((tmp_path / "compare.json").read_text())
+    second = json.loads((tmp_path / "compare_hierarchy.json").read_text())
+    assert first["policies"] == ["pid_translational", "mpc", "rnn_mpc", "ppo"]
+    assert second["policies"] == ["pid", "mpc_paper", "rnn_mpc_paper"]
+    assert "--hierarchy paper" in second["settings"]["command_line"]
+    res = second["results"]["paper"]
+    ratio = [e["metrics"]["iae"] / p["metrics"]["iae"] for e, p in zip(res["mpc_paper"]["episodes"],
+                                                                        res["pid"]["episodes"], strict=True)]
+    assert f"{np.mean(ratio):.4g}" in t2
+
+
+def test_paired_ratio_interval():
+    from agents.lab.tables import paired_ratio
+
+    def result(values):
+        return {"episodes": [{"seed": s, "metrics": {"iae": v}} for s, v in enumerate(values)]}
+
+    mean, lo, hi = paired_ratio(result([1.0, 2.0, 3.0]), result([2.0, 2.0, 2.0]))
+    assert mean == pytest.approx(1.0) and lo == pytest.approx(1 - 4.302653 * 0.5 / 3 ** 0.5, rel=1e-5)
+    assert hi == pytest.approx(2 - lo)
+    assert np.isnan(paired_ratio(result([1.0]), result([2.0]))[1])
+
+
+def test_weight_sweep_script_smoke(tmp_path, capsys):
+    """scripts/sweep_mpc_weights.py: the grid, the diverged flag relative to the best, the table."""
+    import sweep_mpc_weights
+
+    code = sweep_mpc_weights.main(["--q-velocities", "0,1", "--rhos", "0.5", "--terminal-scales", "default",
+                                   "--seeds", "100", "--duration", "1", "--out", str(tmp_path), "--quiet"])
+    out = capsys.readouterr().out
+    assert code == 0 and "| q_velocity \\ rho | 0.5 |" in out
+    data = json.loads((tmp_path / "weight_sweep.json").read_text())
+    assert [(c["q_velocity"], c["rho"]) for c in data["cells"]] == [(0.0, 0.5), (1.0, 0.5)]
+    best = min(c["iae_mean"] for c in data["cells"])
+    assert data["best"]["None"] == best
+    assert all(c["diverged"] == (c["iae_mean"] > 2 * best) for c in data["cells"])

@@ -64,6 +64,21 @@ def test_bench_mpc_quick_smoke():
     finally:
         sys.path.pop(0)
     result = bench_mpc.run(argparse.Namespace(quick=True, repeats=1))
-    for key in ("team_step_ms", "team_step_cpu_ms", "scipy_ratio", "ours_cost", "scipy_cost"):
+    for key in ("scipy_ratio", "ours_cost", "scipy_cost"):
         assert np.isfinite(result[key]) and result[key] > 0, key
-    assert len(bench_mpc.rows(result)) >= 8
+    assert set(result["period_cpu_ms"]) == {"mpc", "mpc_fast"}
+    assert all(np.isfinite(v) and v > 0 for v in result["period_cpu_ms"].values())
+    assert "rotational DE-MPC 20 Hz" in result["loops"]["mpc_fast"]
+    assert len(bench_mpc.rows(result)) >= 10
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mpc, pid", [("mpc", "pid_translational"), ("mpc_fast", "pid_fast")])
+def test_default_mpc_beats_the_same_inner_loop_pid(mpc, pid):
+    """Seeds 100-102 (tuning seeds), full paper episodes: the MPC's IAE is below the PID's with the same
+    inner loop on every seed, and its Table 2 rate violations stay under 5 % of the rate samples."""
+    seeds = [100, 101, 102]
+    ours, theirs = evaluate(mpc, "paper", seeds, record=False), evaluate(pid, "paper", seeds, record=False)
+    assert np.all(ours.metric("iae") < theirs.metric("iae")), (ours.metric("iae"), theirs.metric("iae"))
+    assert np.all(ours.metric("violations") < 0.05 * ours.metric("rate_samples"))
+    assert np.all(ours.metric("crashes") == 0) and np.all(ours.metric("collisions") == 0)

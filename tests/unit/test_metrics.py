@@ -58,6 +58,31 @@ def test_iae_uses_the_4hz_grid_for_faster_records(rng):
         assert a[key] == pytest.approx(b[key], rel=1e-12), key
 
 
+def test_every_count_is_taken_on_the_4hz_grid(rng):
+    """A 20 Hz record whose off-grid samples violate limits, collide and lose contact counts exactly
+    what its 4 Hz subsample counts; the rate-sample denominator and compute time per period too."""
+    fast = synthetic_record(rng, control_hz=20.0)
+    off = np.arange(len(fast.times_s)) % 5 != 0
+    fast.states[off, 0, 7] = 3.0  # roll rate beyond Table 2 between the grid points
+    fast.states[off, 1, 0] = fast.states[off, 0, 0] + 0.2  # quads 0 and 1 touch between the grid points
+    fast.states[5, 2, 9] = -2.0  # one on-grid violation (t = 0.25 s)
+    fast.compute_time_s = np.full(len(fast.times_s) - 1, 1e-3)
+    idx = np.arange(0, len(fast.times_s), 5)
+    slow = EpisodeRecord(
+        times_s=fast.times_s[idx], states=fast.states[idx], actions=fast.actions[idx[:-1]],
+        ref_positions=fast.ref_positions[idx], path_positions=fast.path_positions[idx],
+        attitude_refs=fast.attitude_refs[idx], rewards=fast.rewards[idx[:-1]], crashed=fast.crashed,
+        d_safe_m=1.0, d_com_m=50.0, adjacency=fast.adjacency, limits=fast.limits, control_hz=4.0, leader=0,
+        offsets_m=fast.offsets_m, compute_time_s=np.full(len(idx) - 1, 5e-3),
+    )
+    a, b = compute_metrics(fast), compute_metrics(slow)
+    assert a["violations"] == b["violations"] == 1
+    assert a["collisions"] == b["collisions"] == 0 and a["min_pair_distance_m"] == b["min_pair_distance_m"]
+    assert a["rate_samples"] == b["rate_samples"] == 3 * fast.n_quads * (len(idx) - 1)
+    assert a["ms_per_period"] == pytest.approx(5.0) and b["ms_per_period"] == pytest.approx(5.0)
+    assert a["ms_per_step"] == pytest.approx(1.0)
+
+
 def test_rmse_and_pair_metrics(rng):
     rec = synthetic_record(rng)
     m = compute_metrics(rec)

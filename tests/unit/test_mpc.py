@@ -11,8 +11,8 @@ import agents.mpc as mpc_mod
 from agents import de
 from agents.base import make_policy
 from agents.mpc import ConventionalMPC, HierarchicalMPC, MPCConfig, PaperMPC, move_scale
-from agents.mpc_settings import hierarchy_config, lqr_terminal
 from agents.mpc_cost import SubsystemCost, settings_vector
+from agents.mpc_settings import hierarchy_config, lqr_terminal
 from agents.predictors import NominalPredictor
 from quad_formation_env.config import make_config
 from quad_formation_env.observations import ObservationLayout
@@ -32,9 +32,11 @@ def test_defaults_are_table_3(config):
     m = MPCConfig()
     assert (m.pop_size, m.generations, m.horizon, m.control_horizon) == (50, 50, 3, 2)
     assert (m.rho, m.mu, m.lam, m.alpha, m.s_penalty, m.sigma) == (0.5, 1.0, 1.0, 1.0, 1e5, 1e5)
-    for q in (m.q_translational, m.r_translational, m.q_rotational, m.r_rotational,
+    for q in (m.q_translational, m.q_rotational, m.r_rotational,
               m.compensation_translational, m.compensation_rotational):
         assert q == (1.0, 1.0, 1.0)
+    assert m.r_translational == (1.0, 3.0, 3.0)  # documented deviation: tilt moves weigh 3
+    assert hierarchy_config("paper").r_translational == (1.0, 1.0, 1.0)  # the first release's MPC
     assert m.strategy == "adaptive" and m.warm_start
     assert PaperMPC(config).psi_r == pytest.approx(math.pi / 6)
     paper = hierarchy_config("paper")
@@ -89,10 +91,11 @@ def test_lqr_terminal_is_the_riccati_cost_to_go(config):
     p3 = lqr_terminal(config, m, scale, T)
     assert np.all(lqr_terminal(config, MPCConfig(terminal_scale=0.0), scale, T) == 0)
     a, b = np.array([[1, T], [0, 1]]), np.array([[T * T / 2], [T]])
-    for axis, acc in ((0, 9.81 * scale[1]), (2, scale[0] / config.params.mass_kg)):
+    for axis, acc, r_move in ((0, 9.81 * scale[1], m.r_translational[1]),
+                              (2, scale[0] / config.params.mass_kg, m.r_translational[0])):
         pm = np.array([[p3[axis, 0], p3[axis, 1]], [p3[axis, 1], p3[axis, 2]]]) / m.terminal_scale
         assert np.all(np.linalg.eigvalsh(pm) > 0)
-        q, r = np.diag([1.0, m.q_velocity[axis]]), m.rho / acc ** 2
+        q, r = np.diag([1.0, m.q_velocity[axis]]), m.rho * r_move / acc ** 2
         riccati = q + a.T @ pm @ a - a.T @ pm @ b @ np.linalg.inv(r + b.T @ pm @ b) @ b.T @ pm @ a
         np.testing.assert_allclose(riccati, pm, rtol=1e-8)
 
@@ -101,7 +104,7 @@ def test_lqr_terminal_is_the_riccati_cost_to_go(config):
 
 
 def reference_cost(kind, cand, pred, u_prev, ref, comp, nb_pos, coll, comm, m: MPCConfig, xlim, ulim, dulim,
-                   tilt_sin, du_scale, q, q_rate, d_safe, d_com, terminal=np.zeros((3, 3))):
+                   tilt_sin, du_scale, q, q_rate, d_safe, d_com, terminal=None):
     """Eqs. (11a)/(12a) + (13)-(16), written plainly. Returns (cost, penalty)."""
     hp, hu = m.horizon, m.control_horizon
     u = cand.reshape(hu, 3)
@@ -111,6 +114,7 @@ def reference_cost(kind, cand, pred, u_prev, ref, comp, nb_pos, coll, comm, m: M
         err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
     track = np.sum(q * err ** 2) + np.sum(q_rate * (pred[:, 1::2] - ref[:, 1::2]) ** 2)
     ev = pred[-1, 1::2] - ref[-1, 1::2]
+    terminal = np.zeros((3, 3)) if terminal is None else terminal
     for a in range(3):
         pm = np.array([[terminal[a, 0], terminal[a, 1]], [terminal[a, 1], terminal[a, 2]]])
         e = np.array([err[-1, a], ev[a]])
