@@ -51,8 +51,10 @@ from agents.lab.tables import hierarchy_table, iae_table, metrics_table
 from .options import (
     Subcommand,
     UsageError,
+    add_executor_options,
     add_progress_option,
     add_scenario_options,
+    executor_from_args,
     parse_seeds,
     scenario_overrides,
 )
@@ -95,6 +97,7 @@ def _add_common(p: argparse.ArgumentParser, policies: Sequence[str] | None, out:
     else:
         p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                        help="episode length in seconds for every condition (default: each scenario's, 50)")
+    add_executor_options(p)
     add_progress_option(p)
 
 
@@ -161,6 +164,11 @@ def command_line(args: argparse.Namespace) -> str:
     return " ".join([*parts, "--out", str(args.out), *(["--no-plots"] if args.no_plots else [])])
 
 
+def _run(args: argparse.Namespace) -> dict[str, Any]:
+    """The executor keywords of ``run_study``: the episodes go to ``--out/episodes`` as they finish."""
+    return {"executor": executor_from_args(args), "store_dir": args.out / "episodes", "resume": args.resume}
+
+
 def _finish(study: Study, args: argparse.Namespace, table: str, figures: Callable[[dict], list[Path]],
             t0: float) -> int:
     """Print the table, draw the figures, write ``<kind>.json`` and ``<kind>_table.md``; exit code."""
@@ -181,11 +189,13 @@ def _finish(study: Study, args: argparse.Namespace, table: str, figures: Callabl
 
 def _run_compare(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    if args.policies:
-        studies = [compare(args.policies, args.scenario, args.seeds, _overrides(args), progress=not args.quiet)]
-    else:
-        studies = list(compare_tables(args.hierarchy, args.scenario, args.seeds, _overrides(args),
-                                      progress=not args.quiet))
+    overrides, run = _overrides(args), _run(args)
+    with run["executor"]:
+        if args.policies:
+            studies = [compare(args.policies, args.scenario, args.seeds, overrides, progress=not args.quiet, **run)]
+        else:
+            studies = list(compare_tables(args.hierarchy, args.scenario, args.seeds, overrides,
+                                          progress=not args.quiet, **run))
     for study in studies:
         for res in study.results[args.scenario].values():
             res.save(args.out)
@@ -214,15 +224,19 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 def _run_sweep(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    study = mismatch_sweep(args.policies, args.scales, args.seeds, args.scenario, _overrides(args),
-                           progress=not args.quiet)
+    overrides, run = _overrides(args), _run(args)
+    with run["executor"]:
+        study = mismatch_sweep(args.policies, args.scales, args.seeds, args.scenario, overrides,
+                               progress=not args.quiet, **run)
     return _finish(study, args, iae_table(study.to_dict(), head="effects scale"),
                    lambda d: [plot_sweep(d, args.out / "sweep_iae.png")], t0)
 
 
 def _run_generalize(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    study = generalize(args.policies, GENERALIZATION_CASES, args.seeds, _overrides(args), progress=not args.quiet)
+    overrides, run = _overrides(args), _run(args)
+    with run["executor"]:
+        study = generalize(args.policies, GENERALIZATION_CASES, args.seeds, overrides, progress=not args.quiet, **run)
     return _finish(study, args, iae_table(study.to_dict(), head="scenario"),
                    lambda d: [plot_bars(d, args.out / "generalize_iae.png")], t0)
 

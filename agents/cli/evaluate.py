@@ -14,10 +14,12 @@ from pathlib import Path
 from .options import (
     Subcommand,
     UsageError,
+    add_executor_options,
     add_policy_options,
     add_progress_option,
     add_scenario_options,
     checked_setup,
+    executor_from_args,
     parse_seeds,
     positive_float,
     positive_int,
@@ -35,6 +37,7 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--plot-seed", type=int, default=None, metavar="SEED",
                    help="seed whose episode is plotted (default: the first of --seeds)")
+    add_executor_options(p)
     add_progress_option(p)
 
 
@@ -45,19 +48,20 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     overrides, kwargs, _ = checked_setup(args)
     if args.plot_seed is not None and args.plot_seed not in args.seeds:
         raise UsageError(f"--plot-seed {args.plot_seed} is not among --seeds {args.seeds}")
-    result = evaluate(args.policy, args.scenario, args.seeds, overrides, record=True, progress=not args.quiet,
-                      policy_kwargs=kwargs, out_dir=args.out)
+    with executor_from_args(args) as executor:
+        result = evaluate(args.policy, args.scenario, args.seeds, overrides, record=True, progress=not args.quiet,
+                          policy_kwargs=kwargs, out_dir=args.out, executor=executor, resume=args.resume, log=print)
     table = result.table()
     print(table)
     stem = f"{args.policy}_{args.scenario}"
     (args.out / f"{stem}_table.txt").write_text(table + "\n")
-    if not args.no_plots:
-        seed = args.seeds[0] if args.plot_seed is None else args.plot_seed
-        record = result.episodes[args.seeds.index(seed)].record
+    seed = args.seeds[0] if args.plot_seed is None else args.plot_seed
+    if not args.no_plots and seed in result.seeds:
+        record = result.episodes[result.seeds.index(seed)].record
         paths = plots.save_figures(record, args.out, prefix=f"{stem}_seed{seed}_")
         print("figures: " + ", ".join(str(p) for p in paths))
     print(f"results in {args.out}/")
-    return 0
+    return 1 if result.failed else 0
 
 
 # ---------------------------------------------------------------- generate-data

@@ -162,6 +162,33 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
                         "(e.g. --set control_hz=10 --set initial_position_std_m=0)")
 
 
+def add_executor_options(p: argparse.ArgumentParser) -> None:
+    """``--workers``, ``--ray``, ``--ray-address`` and ``--resume`` / ``--no-resume`` (``agents.lab.executors``)."""
+    from agents.lab.executors import default_workers
+
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                   help=f"local worker processes, one episode each at a time (default: the number of cores, "
+                        f"{default_workers()} here; 1 runs in this process); results do not depend on it")
+    p.add_argument("--ray", action="store_true",
+                   help="run the episodes as Ray tasks on a local Ray instance (--workers CPUs; needs "
+                        "pip install 'quad-formation[ray]')")
+    p.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                   help="run the episodes on an existing Ray cluster (e.g. auto, ray://head:10001); implies --ray")
+    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="reuse the episodes already written in the output folder whose settings match "
+                        "(default; --no-resume flies every episode again)")
+
+
+def executor_from_args(args: argparse.Namespace):
+    """The executor the ``add_executor_options`` ask for; a missing Ray is a ``UsageError`` naming the extra."""
+    from agents.lab.executors import MissingExtraError, make_executor
+
+    try:
+        return make_executor(args.workers, ray=args.ray, ray_address=args.ray_address)
+    except MissingExtraError as e:
+        raise UsageError(str(e)) from None
+
+
 def add_progress_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars (they go to stderr)")
 

@@ -1,4 +1,8 @@
-"""``quad-formation train-rl``: train a PPO / SAC policy shared by all quads (``agents.lab.rl_training``)."""
+"""``quad-formation train-rl``: train a PPO / SAC policy shared by all quads.
+
+``--backend sb3`` (default): stable-baselines3 on this machine (``agents.lab.rl_training``);
+``--backend rllib``: PPO on RLlib / Ray, locally or on a cluster (``agents.lab.rllib_training``).
+Both write the same weights format, which ``evaluate`` and ``compare`` run without Ray."""
 
 from __future__ import annotations
 
@@ -9,6 +13,14 @@ from .options import Subcommand, UsageError
 
 
 def _add_train_rl(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
+                   help="sb3: stable-baselines3 on this machine (default); rllib: PPO on RLlib (Ray) with "
+                        "--num-env-runners sampling processes, on a cluster with --ray-address (needs "
+                        "pip install 'quad-formation[rllib]'); both write the same weights format")
+    p.add_argument("--num-env-runners", type=int, default=None, metavar="N",
+                   help="rllib: sampling processes (default 2; 0 samples in the driver)")
+    p.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                   help="rllib: an existing Ray cluster (e.g. auto); default: a local instance")
     p.add_argument("--algorithm", choices=["ppo", "sac"], default=None, help="RL algorithm (default ppo)")
     p.add_argument("--scenario", default=None, help="training scenario preset (default paper)")
     p.add_argument("--action-mode", choices=["translational", "thrust_torque"], default=None,
@@ -35,15 +47,29 @@ def _add_train_rl(p: argparse.ArgumentParser) -> None:
 def _run_train_rl(args: argparse.Namespace) -> int:
     import shlex
 
-    from agents.lab.rl_training import train_from_args
+    from agents.lab.executors import MissingExtraError
 
     argv = sys.argv[sys.argv.index("train-rl"):] if "train-rl" in sys.argv else ["train-rl"]
+    sb3_only = [o for o in ("swarms", "pretrain_steps", "eval_every") if getattr(args, o) is not None]
+    if args.backend == "rllib" and sb3_only:
+        raise UsageError(f"--{sb3_only[0].replace('_', '-')} is an sb3 option; --backend rllib does not take it")
+    if args.backend == "sb3" and (args.num_env_runners is not None or args.ray_address):
+        raise UsageError("--num-env-runners and --ray-address need --backend rllib")
     try:
+        if args.backend == "rllib":
+            from agents.lab.rllib_training import import_rllib, train_from_args
+
+            import_rllib()
+        else:
+            from agents.lab.rl_training import train_from_args
         train_from_args(args, command=shlex.join(["quad-formation", *argv]))
+    except MissingExtraError as e:
+        raise UsageError(str(e)) from None
     except ValueError as e:
         raise UsageError(str(e)) from e
     return 0
 
 
-COMMANDS = (Subcommand("train-rl", "train a PPO / SAC policy shared by all quads (stable-baselines3)",
+COMMANDS = (Subcommand("train-rl", "train a PPO / SAC policy shared by all quads (stable-baselines3, or PPO on "
+                                   "RLlib / Ray with --backend rllib)",
                        _add_train_rl, _run_train_rl, output="dir"),)

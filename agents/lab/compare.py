@@ -144,16 +144,27 @@ def _reason(e: BaseException) -> str:
 
 def run_study(kind: str, cases: Sequence[Case], policies: Sequence[str], seeds: Sequence[int] = DEFAULT_SEEDS,
               record: bool = False, progress: bool = True, settings: dict[str, Any] | None = None,
-              log: Callable[[str], None] = print) -> Study:
-    """Evaluate every policy on every case over ``seeds``, one progress bar over all episodes.
+              log: Callable[[str], None] = print, executor: Any = None, store_dir: str | Path | None = None,
+              resume: bool = True) -> Study:
+    """Evaluate every policy on every case over ``seeds``: one ``EpisodeTask`` per (case, policy,
+    seed), all through one ``executor`` (default: serial) with one progress bar.
 
-    A policy that cannot be built for a case, or whose run raises, is skipped with a
-    ``warning:`` line through ``log`` and a reason in ``Study.skipped``."""
-    from .evaluation import evaluate, progress_bar
+    Tasks are ordered seed by seed (every controller of seed 0, then of seed 1, ...), which
+    spreads the slow controllers over the workers. With ``store_dir`` every episode is written
+    there as it finishes, and (``resume``) episodes already there with the same settings are
+    read back (``agents.lab.episodes``). A policy that cannot be built for a case is skipped
+    with a ``warning:`` line through ``log`` and a reason in ``Study.skipped``; so is one with
+    an episode that failed (it raised, or its worker died twice), after the other episodes ran."""
+    from quad_formation_env.config import make_config
+
+    from .episodes import EpisodeStore, EpisodeTask, Failure, run_episodes
+    from .evaluation import EvaluationResult, aggregate, resolve_policy
 
     t0 = time.perf_counter()
     study = Study(kind, list(cases), list(policies), [int(s) for s in seeds], settings=dict(settings or {}),
                   environment=environment_info())  # the code and versions in use when the run starts
+    study.settings["executor"] = {"name": getattr(executor, "name", "serial"),
+                                  "workers": int(getattr(executor, "workers", 1))}
     jobs = []
     for case in cases:
         study.results[case.label], study.skipped[case.label] = {}, {}
@@ -163,21 +174,23 @@ def run_study(kind: str, cases: Sequence[Case], policies: Sequence[str], seeds: 
                 jobs.append((case, pol))
             else:
                 _skip(study, case, pol, reason, log)
-    bar = progress_bar(len(jobs) * len(study.seeds), progress, kind, unit="episode")
-    for case, pol in jobs:
-        parts = []
-        try:
-            for seed in study.seeds:
-                if hasattr(bar, "set_description"):
-                    bar.set_description(f"{pol} on {case.label}, seed {seed}")
-                parts.append(evaluate(pol, case.scenario, [seed], case.overrides, record=record))
-                bar.update(1)
-        except Exception as e:  # noqa: BLE001 -- report and go on with the other policies
-            bar.update(len(study.seeds) - len(parts))
-            _skip(study, case, pol, f"run failed: {_reason(e)}", log)
+    grid = {c.label: make_config(c.scenario, **c.overrides).control_hz for c, _ in jobs}
+    tasks = [EpisodeTask(pol, case.scenario, seed, dict(case.overrides), {}, record, grid[case.label])
+             for seed in study.seeds for case, pol in jobs]
+    store = EpisodeStore(store_dir) if store_dir is not None else None
+    outcomes = run_episodes(tasks, executor, store, resume=resume, progress=progress, desc=kind, log=log)
+    n = len(jobs)
+    for j, (case, pol) in enumerate(jobs):
+        mine = outcomes[j::n]  # this job's episodes, in seed order
+        failed = [o for o in mine if isinstance(o, Failure)]
+        if failed:
+            _skip(study, case, pol, f"run failed: seed {failed[0].seed}: {failed[0].reason}", log)
             continue
-        study.results[case.label][pol] = merge(parts)
-    bar.close()
+        res = EvaluationResult(pol, case.scenario, list(study.seeds), dict(case.overrides),
+                               dict(resolve_policy(pol)[2]()), grid[case.label], list(mine))
+        res.summary = aggregate([e.metrics for e in mine])
+        res.wall_s = float(sum(e.wall_s for e in mine))
+        study.results[case.label][pol] = res
     study.wall_s = time.perf_counter() - t0
     if hasattr(os, "getloadavg"):
         study.environment["load_average_1min_end"] = os.getloadavg()[0]
@@ -187,19 +200,6 @@ def run_study(kind: str, cases: Sequence[Case], policies: Sequence[str], seeds: 
 def _skip(study: Study, case: Case, policy: str, reason: str, log: Callable[[str], None]) -> None:
     study.skipped[case.label][policy] = reason
     log(f"warning: skipping {policy} on {case.label}: {reason}")
-
-
-def merge(parts: Sequence[Any]) -> Any:
-    """One ``EvaluationResult`` from per-seed results of the same policy and condition."""
-    from .evaluation import EvaluationResult, aggregate
-
-    first = parts[0]
-    episodes = [e for p in parts for e in p.episodes]
-    out = EvaluationResult(first.policy, first.scenario, [e.seed for e in episodes], first.overrides,
-                           first.env_overrides, first.grid_hz, episodes)
-    out.summary = aggregate([e.metrics for e in episodes])
-    out.wall_s = float(sum(p.wall_s for p in parts))
-    return out
 
 
 def effects_overrides(scale: float | None) -> dict[str, Any]:
@@ -225,23 +225,25 @@ def loop_texts(policies: Sequence[str]) -> dict[str, str]:
 def compare(policies: Sequence[str] = DEFAULT_POLICIES, scenario: str = "paper",
             seeds: Sequence[int] = COMPARE_SEEDS, overrides: dict[str, Any] | None = None,
             record: bool = True, progress: bool = True, log: Callable[[str], None] = print,
-            kind: str = "compare") -> Study:
-    """Every policy on one scenario with the same seeds (one case, labelled with the scenario)."""
+            kind: str = "compare", **run: Any) -> Study:
+    """Every policy on one scenario with the same seeds (one case, labelled with the scenario);
+    ``run``: ``executor``, ``store_dir``, ``resume`` of ``run_study``."""
     case = Case(scenario, scenario, dict(overrides or {}))
     return run_study(kind, [case], policies, seeds, record=record, progress=progress, log=log,
-                     settings={"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(policies)})
+                     settings={"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(policies)},
+                     **run)
 
 
 def compare_tables(hierarchy: str = "fast", scenario: str = "paper", seeds: Sequence[int] = COMPARE_SEEDS,
                    overrides: dict[str, Any] | None = None, record: bool = True, progress: bool = True,
-                   log: Callable[[str], None] = print) -> tuple[Study, Study]:
+                   log: Callable[[str], None] = print, **run: Any) -> tuple[Study, Study]:
     """``compare``'s two tables: ``INNER_LOOP_POLICIES`` (kind "compare") and the hierarchy's
-    ``HIERARCHY_POLICIES`` (kind "compare_hierarchy"), same scenario and seeds."""
+    ``HIERARCHY_POLICIES`` (kind "compare_hierarchy"), same scenario and seeds; ``run`` as for ``compare``."""
     if hierarchy not in HIERARCHY_POLICIES:
         raise ValueError(f"unknown hierarchy {hierarchy!r}; valid: {sorted(HIERARCHY_POLICIES)}")
-    first = compare(INNER_LOOP_POLICIES, scenario, seeds, overrides, record, progress, log)
+    first = compare(INNER_LOOP_POLICIES, scenario, seeds, overrides, record, progress, log, **run)
     second = compare(HIERARCHY_POLICIES[hierarchy], scenario, seeds, overrides, record, progress, log,
-                     kind="compare_hierarchy")
+                     kind="compare_hierarchy", **run)
     first.settings["hierarchy"] = second.settings["hierarchy"] = hierarchy
     return first, second
 
@@ -249,22 +251,23 @@ def compare_tables(hierarchy: str = "fast", scenario: str = "paper", seeds: Sequ
 def mismatch_sweep(policies: Sequence[str] = SWEEP_POLICIES, scales: Sequence[float] = DEFAULT_SCALES,
                    seeds: Sequence[int] = DEFAULT_SEEDS, scenario: str = "paper",
                    overrides: dict[str, Any] | None = None, progress: bool = True,
-                   log: Callable[[str], None] = print) -> Study:
-    """The scenario with ``PlantEffects.paper().scaled(k)`` for each k in ``scales``."""
+                   log: Callable[[str], None] = print, **run: Any) -> Study:
+    """The scenario with ``PlantEffects.paper().scaled(k)`` for each k in ``scales``; ``run`` as for ``compare``."""
     cases = [Case(f"k={k:g}", scenario, {**dict(overrides or {}), **effects_overrides(k)}) for k in scales]
     return run_study("sweep", cases, policies, seeds, progress=progress, log=log,
                      settings={"scenario": scenario, "scales": [float(k) for k in scales],
-                               "overrides": dict(overrides or {})})
+                               "overrides": dict(overrides or {})}, **run)
 
 
 def generalize(policies: Sequence[str] = DEFAULT_POLICIES, cases: Sequence[Case] = GENERALIZATION_CASES,
                seeds: Sequence[int] = DEFAULT_SEEDS, overrides: dict[str, Any] | None = None,
-               progress: bool = True, log: Callable[[str], None] = print) -> Study:
-    """Every policy on every generalization case; ``overrides`` (e.g. ``duration_s``) apply to all."""
+               progress: bool = True, log: Callable[[str], None] = print, **run: Any) -> Study:
+    """Every policy on every generalization case; ``overrides`` (e.g. ``duration_s``) apply to all;
+    ``run`` as for ``compare``."""
     extra = dict(overrides or {})
     cases = [dataclasses.replace(c, overrides={**c.overrides, **extra}) for c in cases]
     return run_study("generalize", cases, policies, seeds, progress=progress, log=log,
-                     settings={"overrides": extra})
+                     settings={"overrides": extra}, **run)
 
 
 # ---------------------------------------------------------------- figures

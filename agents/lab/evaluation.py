@@ -34,9 +34,7 @@ per-seed metrics, aggregates).
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -45,31 +43,25 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import POLICIES, Policy, policy_class
-from quad_formation_env.config import SCENARIOS, PublicConfig, make_config
-from quad_formation_env.metrics import EpisodeRecord, EpisodeRecorder, compute_metrics
+from quad_formation_env.config import make_config
+from quad_formation_env.metrics import EpisodeRecord
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
+from .episodes import (  # one episode: defined there, used and re-exported here
+    EpisodeResult,
+    PolicySpec,
+    build_config,
+    jsonable,
+    progress_bar,
+    resolve_policy,
+    run_episode,
+    safe_name,
+)
 from .formatting import fmt, seed_text
-
-PolicySpec = str | type | Callable[[PublicConfig], Policy]
-"""A registry name (``agents.base.POLICIES``), a policy class, or a factory ``config -> Policy``
-(a factory may carry an ``env_overrides`` attribute like a class)."""
 
 REPORT_METRICS = ("iae", "formation_rmse_m", "path_rmse_m", "min_pair_distance_m", "collisions", "comm_losses",
                   "violations", "crashes", "ms_per_step")
 """Metrics shown by ``EvaluationResult.table`` (all of ``compute_metrics`` are saved)."""
-
-
-@dataclass
-class EpisodeResult:
-    """One seed: its metrics, whether every quad flew to the end, and (optionally) the record."""
-
-    seed: int
-    metrics: dict[str, float]
-    completed: bool
-    steps: int
-    record: EpisodeRecord | None = None
 
 
 @dataclass
@@ -87,6 +79,8 @@ class EvaluationResult:
     episodes: list[EpisodeResult]
     summary: dict[str, dict[str, float]] = field(default_factory=dict)
     wall_s: float = 0.0
+    failed: dict[int, str] = field(default_factory=dict)
+    """Seeds whose episode failed (the policy raised, or its worker died twice) -> reason."""
 
     @property
     def records(self) -> list[EpisodeRecord]:
@@ -108,6 +102,7 @@ class EvaluationResult:
             lines.append(f"{name:<22}{mean_std:>26}{_cell(s['min']):>12}{_cell(s['max']):>12}")
         done = sum(e.completed for e in self.episodes)
         lines.append(f"completed episodes: {done}/{len(self.episodes)}; wall time {self.wall_s:.1f} s")
+        lines += [f"failed: seed {s}: {why}" for s, why in sorted(self.failed.items())]
         return "\n".join(lines)
 
     def to_dict(self) -> dict[str, Any]:
@@ -116,6 +111,7 @@ class EvaluationResult:
             "policy": self.policy, "scenario": self.scenario, "seeds": list(self.seeds),
             "overrides": jsonable(self.overrides), "env_overrides": jsonable(self.env_overrides),
             "grid_hz": self.grid_hz, "wall_s": self.wall_s, "summary": jsonable(self.summary),
+            "failed": {str(s): why for s, why in sorted(self.failed.items())},
             "episodes": [{"seed": e.seed, "completed": e.completed, "steps": e.steps, "metrics": jsonable(e.metrics)}
                          for e in self.episodes],
         }
@@ -124,7 +120,7 @@ class EvaluationResult:
         """Write the per-seed ``.npz`` records and the JSON summary; returns the summary's path."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"{_safe(self.policy)}_{_safe(self.scenario)}"
+        stem = f"{safe_name(self.policy)}_{safe_name(self.scenario)}"
         files = []
         for e in self.episodes:
             if e.record is not None:
@@ -136,61 +132,6 @@ class EvaluationResult:
         return summary
 
 
-def resolve_policy(policy: PolicySpec) -> tuple[str, Callable[..., Policy], Callable[..., dict]]:
-    """``(display name, factory(config, **kw), env_overrides(**kw))`` for a policy spec."""
-    if isinstance(policy, str):
-        cls = policy_class(policy)  # ValueError listing the valid names
-        return policy, cls, cls.env_overrides
-    if callable(policy):
-        name = getattr(policy, "name", None) or getattr(policy, "__name__", type(policy).__name__)
-        overrides = getattr(policy, "env_overrides", None) or (lambda **_: {})
-        return str(name), policy, overrides
-    raise ValueError(f"policy must be a name from {sorted(POLICIES)}, a policy class or a factory, got {policy!r}")
-
-
-def build_config(scenario: str, overrides: dict[str, Any] | None, policy_overrides: dict[str, Any]):
-    """``make_config(scenario, **overrides, **policy_overrides)``; conflicting values raise ``ValueError``."""
-    if scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; valid: {sorted(SCENARIOS)}")
-    overrides = dict(overrides or {})
-    clash = {k for k in set(overrides) & set(policy_overrides) if overrides[k] != policy_overrides[k]}
-    if clash:
-        raise ValueError(f"overrides {sorted(clash)} conflict with what the policy needs: "
-                         f"{ {k: policy_overrides[k] for k in sorted(clash)} }")
-    return make_config(scenario, **{**overrides, **policy_overrides})
-
-
-def run_episode(env: QuadFormationParallelEnv, policy: Policy, seed: int, record: bool = True,
-                grid_hz: float | None = None, on_step: Callable[[QuadFormationParallelEnv], None] | None = None,
-                ) -> EpisodeResult:
-    """Fly one episode of ``policy`` on ``env`` from ``reset(seed)``; the policy is reset with ``seed``.
-
-    ``on_step(env)`` is called after the reset and after every step (e.g. to grab frames)."""
-    policy.reset(seed=seed)
-    obs, _ = env.reset(seed=seed)
-    recorder = EpisodeRecorder(env)
-    recorder.start()
-    if on_step is not None:
-        on_step(env)
-    steps = 0
-    crashed = False
-    while env.agents:
-        live_obs = {a: obs[a] for a in env.agents}
-        t0 = time.perf_counter()
-        actions = policy.act(live_obs)
-        dt = time.perf_counter() - t0
-        obs, rewards, terminations, truncations, infos = env.step(actions)
-        recorder.add(rewards, terminations, infos, compute_time_s=dt)
-        crashed |= any(terminations.values())
-        steps += 1
-        if on_step is not None:
-            on_step(env)
-    rec = recorder.finish()
-    metrics = compute_metrics(rec, grid_hz=grid_hz or env.config.control_hz)
-    completed = not crashed and steps == env.config.n_steps
-    return EpisodeResult(int(seed), metrics, completed, steps, rec if record else None)
-
-
 def evaluate(
     policy: PolicySpec,
     scenario: str = "paper",
@@ -200,19 +141,36 @@ def evaluate(
     progress: bool = False,
     policy_kwargs: dict[str, Any] | None = None,
     out_dir: str | Path | None = None,
+    executor: Any = None,
+    resume: bool = True,
+    log: Callable[[str], None] | None = None,
 ) -> EvaluationResult:
     """Evaluate ``policy`` on ``scenario`` for each seed (see the module docstring).
 
+    Every seed is one ``agents.lab.episodes.EpisodeTask``: a fresh env and policy, so the
+    result of a seed does not depend on the others, nor on ``executor``.
+
     Args:
-        policy: registry name, policy class or factory ``(public_config, **policy_kwargs) -> Policy``.
+        policy: registry name, policy class or factory ``(public_config, **policy_kwargs) -> Policy``
+            (a factory runs in this process only: it does not pickle to workers).
         scenario: a ``config.SCENARIOS`` name.
         seeds: env and policy seeds, one episode each.
         overrides: ``EnvConfig`` fields (e.g. ``{"duration_s": 5.0}``).
         record: keep the ``EpisodeRecord`` of each seed (needed for plots and ``save``).
         progress: show a tqdm bar over the seeds.
         policy_kwargs: keyword arguments of the policy's constructor and ``env_overrides``.
-        out_dir: if given, ``save`` the result there.
+        out_dir: if given, every episode is written to ``out_dir/episodes`` as it finishes and
+            the result is ``save`` d there at the end.
+        executor: an ``agents.lab.executors`` executor (default: serial, in this process).
+        resume: with ``out_dir``, read episodes already in ``out_dir/episodes`` with the same
+            settings instead of flying them again.
+        log: gets one line when episodes are resumed from disk.
+
+    Episodes that fail (the policy raised, or its worker died twice) are listed in
+    ``EvaluationResult.failed`` and left out of the summary; if every one fails, ``RuntimeError``.
     """
+    from .episodes import EpisodeStore, EpisodeTask, Failure, run_episodes
+
     t_start = time.perf_counter()
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -222,18 +180,26 @@ def evaluate(
     kwargs = dict(policy_kwargs or {})
     name, factory, env_overrides_fn = resolve_policy(policy)
     policy_overrides = dict(env_overrides_fn(**kwargs))
-    config = build_config(scenario, overrides, policy_overrides)
+    build_config(scenario, overrides, policy_overrides)  # bad names and conflicts raise here
     grid_hz = make_config(scenario, **dict(overrides or {})).control_hz  # the scenario's grid, not the policy's rate
-    env = QuadFormationParallelEnv(config=config)
-    pol = factory(env.public_config, **kwargs)
-    episodes = []
-    bar = progress_bar(len(seeds), progress, f"{name} on {scenario}")
-    for seed in seeds:
-        episodes.append(run_episode(env, pol, seed, record=record, grid_hz=grid_hz))
-        bar.update(1)
-    bar.close()
-    env.close()
-    result = EvaluationResult(name, scenario, seeds, dict(overrides or {}), policy_overrides, grid_hz, episodes)
+    if isinstance(policy, (str, type)):
+        tasks = [EpisodeTask(policy, scenario, s, dict(overrides or {}), kwargs, record, grid_hz) for s in seeds]
+        store = EpisodeStore(Path(out_dir) / "episodes") if out_dir is not None else None
+        outcomes = run_episodes(tasks, executor, store, resume=resume, progress=progress, desc=f"{name} on {scenario}",
+                                log=log)
+    else:  # a factory: in this process, one fresh policy per seed as for the tasks
+        outcomes = []
+        for seed in seeds:
+            env = QuadFormationParallelEnv(config=build_config(scenario, overrides, policy_overrides))
+            outcomes.append(run_episode(env, factory(env.public_config, **kwargs), seed, record=record,
+                                        grid_hz=grid_hz))
+            env.close()
+    episodes = [o for o in outcomes if not isinstance(o, Failure)]
+    failed = {o.seed: o.reason for o in outcomes if isinstance(o, Failure)}
+    if not episodes:
+        raise RuntimeError(f"every episode of {name} on {scenario!r} failed: {next(iter(failed.values()))}")
+    result = EvaluationResult(name, scenario, [e.seed for e in episodes], dict(overrides or {}), policy_overrides,
+                              grid_hz, episodes, failed=failed)
     result.summary = aggregate([e.metrics for e in episodes])
     result.wall_s = time.perf_counter() - t_start
     if out_dir is not None:
@@ -263,41 +229,5 @@ def _cell(x: float) -> str:
     return fmt(x, sci_from=1e4)
 
 
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
-
-
-def jsonable(x: Any) -> Any:
-    """``x`` with dataclasses, arrays, numpy scalars and non-finite floats turned into JSON values."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {"type": type(x).__name__, **jsonable(dataclasses.asdict(x))}
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    return repr(x)
-
-
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def progress_bar(total: int, enabled: bool, desc: str, unit: str = "seed"):
-    """A tqdm bar (imported lazily) or a do-nothing stand-in."""
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit)
+__all__ = ["EvaluationResult", "evaluate", "aggregate", "REPORT_METRICS", "EpisodeResult", "PolicySpec", "build_config",
+           "jsonable", "progress_bar", "resolve_policy", "run_episode"]

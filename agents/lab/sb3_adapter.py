@@ -48,6 +48,17 @@ from quad_formation_env.vector_env import SwarmBatch, make_env_config
 REWARD_TRANSFORMS = ("linear", "log", "bounded")
 
 
+def training_reward(reward: np.ndarray, transform: str, cost_cap: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(transformed reward, capped)`` from the env's per-agent rewards ``(...,)`` (see ``SwarmVecEnv``):
+    ``capped`` (bool, same shape) marks costs beyond ``cost_cap`` for "bounded", else ``None``."""
+    if transform == "log":
+        return -np.log1p(np.maximum(-reward, 0.0)), None
+    if transform == "bounded":
+        cost = -reward
+        return np.maximum(1.0 - cost / cost_cap, -1.0), cost > cost_cap
+    return reward, None
+
+
 class SwarmVecEnv(VecEnv):
     """SB3 VecEnv over M swarms x N quads, one slot per quad (see the module docstring).
 
@@ -123,13 +134,9 @@ class SwarmVecEnv(VecEnv):
         out = self.batch.step(self.scaling.to_physical(act))
         rewards = out["rewards"].reshape(-1)
         term, trunc = out["terminated"], out["truncated"]
-        capped = None
-        if self.reward_transform == "log":
-            rewards = -np.log1p(np.maximum(-rewards, 0.0))
-        elif self.reward_transform == "bounded":
-            cost = -rewards
-            rewards = np.maximum(1.0 - cost / self.cost_cap, -1.0)
-            capped = (cost > self.cost_cap).reshape(m, n) & ~term & ~trunc
+        rewards, capped = training_reward(rewards, self.reward_transform, self.cost_cap)
+        if capped is not None:
+            capped = capped.reshape(m, n) & ~term & ~trunc
             term = term | capped
         rewards = (rewards * self.reward_scale).astype(np.float32)
         ended = (term | trunc).any(-1)

@@ -1,0 +1,314 @@
+"""Executors: run independent tasks (episodes) serially, on local worker processes, or as Ray tasks.
+
+One seam for every study: ``executor.imap(fn, tasks)`` calls ``fn(task)`` for each task and
+yields an ``Outcome(index, value, error, attempts)`` per task **in completion order**; the
+caller puts the values back in task order, so what it computes from them does not depend on
+the executor, the number of workers or the order in which episodes finish. ``fn`` must be a
+module-level function and the tasks picklable (registry names, dataclasses, arrays).
+
+- ``SerialExecutor``: in this process, one task after the other.
+- ``ProcessExecutor(workers)``: ``workers`` local processes (``forkserver`` start on Linux,
+  ``spawn`` elsewhere), one task each at a time, each limited to one torch / BLAS thread so
+  that N workers use N cores. A worker that dies (SIGKILL, segfault, out of memory) is
+  replaced; the task it held is retried once on a fresh worker, and if that worker dies too
+  the task is reported (``Outcome.error``) while the other tasks go on.
+- ``RayExecutor(address)``: Ray tasks on a local Ray instance (``address=None``: started
+  here with ``num_cpus`` CPUs) or an existing cluster (``"auto"``, ``"ray://host:10001"``,
+  ``"host:6379"``). Ray retries a task whose worker died once (``max_retries=1``), then the
+  task is reported as above. Ray is the optional extra ``quad-formation[ray]``.
+
+A Python exception raised by ``fn`` is deterministic (the same task raises again), so it is
+reported at once, never retried. ``make_executor(workers, ray, ray_address)`` picks one;
+``MissingExtraError`` says which extra to install when Ray is asked for but missing.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from multiprocessing.connection import wait
+from typing import Any
+
+RAY_EXTRA = "pip install 'quad-formation[ray]'"
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
+"""Environment variables set to 1 in worker processes (one core per worker)."""
+
+
+class MissingExtraError(RuntimeError):
+    """An optional dependency is not installed; the message names the extra to install."""
+
+
+@dataclass
+class Outcome:
+    """The result of one task: ``value`` (``error is None``) or a one-line ``error``."""
+
+    index: int
+    value: Any = None
+    error: str | None = None
+    attempts: int = 1
+
+
+def describe(e: BaseException) -> str:
+    """``Type: message`` on one line (at most 300 characters of message)."""
+    return f"{type(e).__name__}: {' '.join(str(e).split())[:300]}"
+
+
+def default_workers() -> int:
+    """The number of cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+class SerialExecutor:
+    """Runs every task in this process, in order."""
+
+    name = "serial"
+    workers = 1
+
+    def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
+        for i, task in enumerate(tasks):
+            try:
+                value = fn(task)
+            except Exception as e:  # noqa: BLE001 -- reported per task; the run goes on
+                yield Outcome(i, error=describe(e))
+            else:
+                yield Outcome(i, value)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _one_thread() -> None:
+    for var in THREAD_VARS:
+        os.environ[var] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _worker_main(conn) -> None:
+    """Worker loop: receive ``(index, fn, task)``, send ``(index, ok, value or error)``; ``None`` stops."""
+    _one_thread()
+    import torch  # noqa: F401 -- imported once here, limited to one thread
+
+    _one_thread()
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        index, fn, task = msg
+        try:
+            conn.send((index, True, fn(task)))
+        except Exception as e:  # noqa: BLE001 -- sent back as the task's error
+            detail = describe(e)
+            if os.environ.get("QUAD_FORMATION_DEBUG"):
+                detail += "\n" + traceback.format_exc()
+            conn.send((index, False, detail))
+
+
+class _Worker:
+    def __init__(self, ctx) -> None:
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.process.start()
+        child.close()
+        self.task: int | None = None
+
+
+class ProcessExecutor:
+    """``workers`` local worker processes (see the module docstring); started on first use."""
+
+    name = "processes"
+
+    def __init__(self, workers: int | None = None, start_method: str | None = None) -> None:
+        self.workers = int(workers or default_workers())
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        method = start_method or ("forkserver" if sys.platform.startswith("linux") else "spawn")
+        self._ctx = mp.get_context(method)
+        if method == "forkserver":  # the server imports these once; every worker forks from it
+            from agents.base import POLICIES
+
+            self._ctx.set_forkserver_preload(["torch", "agents.lab.episodes",
+                                              *sorted({v.split(":")[0] for v in POLICIES.values()})])
+        self._pool: list[_Worker] = []
+
+    def _spawn(self) -> _Worker:
+        saved = {v: os.environ.get(v) for v in THREAD_VARS}
+        try:
+            for var in THREAD_VARS:
+                os.environ[var] = "1"
+            return _Worker(self._ctx)
+        finally:
+            for var, old in saved.items():
+                if old is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = old
+
+    def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
+        tasks = list(tasks)
+        pending = list(range(len(tasks)))[::-1]  # popped from the end: task order
+        attempts = [0] * len(tasks)
+        while len(self._pool) < min(self.workers, len(tasks)):
+            self._pool.append(self._spawn())
+        busy = 0
+        try:
+            while pending or busy:
+                for w in self._pool:
+                    if w.task is None and pending:
+                        i = pending.pop()
+                        attempts[i] += 1
+                        w.task = i
+                        w.conn.send((i, fn, tasks[i]))
+                        busy += 1
+                by_handle = {}
+                for w in self._pool:
+                    if w.task is not None:
+                        by_handle[w.conn] = w
+                        by_handle[w.process.sentinel] = w
+                for handle in wait(list(by_handle)):
+                    w = by_handle[handle]
+                    if w.task is None:  # both its pipe and its sentinel fired
+                        continue
+                    i = w.task
+                    got = None
+                    if handle is w.conn or w.conn.poll():
+                        try:
+                            got = w.conn.recv()
+                        except (EOFError, OSError):
+                            got = None
+                    w.task = None
+                    busy -= 1
+                    if got is not None:
+                        _, ok, value = got
+                        yield Outcome(i, value if ok else None, None if ok else value, attempts[i])
+                        continue
+                    w.process.join(1.0)
+                    code = w.process.exitcode
+                    self._pool[self._pool.index(w)] = self._spawn()
+                    if attempts[i] < 2:
+                        pending.append(i)
+                    else:
+                        yield Outcome(i, error=f"worker died twice (exit code {code})", attempts=attempts[i])
+        except BaseException:
+            self.close(kill=True)
+            raise
+
+    def close(self, kill: bool = False) -> None:
+        for w in self._pool:
+            try:
+                if kill or w.task is not None:
+                    w.process.kill()
+                else:
+                    w.conn.send(None)
+            except (OSError, BrokenPipeError):
+                pass
+        for w in self._pool:
+            w.process.join(5.0)
+            if w.process.is_alive():
+                w.process.kill()
+                w.process.join(1.0)
+            w.conn.close()
+        self._pool = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise MissingExtraError(f"--ray needs Ray, which is not installed: {RAY_EXTRA}") from None
+    return ray
+
+
+class RayExecutor:
+    """Ray tasks (see the module docstring). ``address=None`` starts a local instance with
+    ``num_cpus`` CPUs (default: all); an address connects to that cluster. One CPU per task."""
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None) -> None:
+        self.ray = _import_ray()
+        self._started = False
+        if not self.ray.is_initialized():
+            kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": "WARNING",
+                                      "log_to_driver": True}
+            if address:
+                kwargs["address"] = address
+            else:
+                kwargs["num_cpus"] = int(num_cpus or default_workers())
+            self.ray.init(**kwargs)
+            self._started = True
+        self.workers = int(self.ray.cluster_resources().get("CPU", 1))
+
+    def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
+        ray = self.ray
+        from ray.exceptions import RayTaskError
+
+        remote = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=False)(fn)
+        refs = {remote.remote(task): i for i, task in enumerate(tasks)}
+        try:
+            while refs:
+                done, _ = ray.wait(list(refs), num_returns=1)
+                for ref in done:
+                    i = refs.pop(ref)
+                    try:
+                        yield Outcome(i, ray.get(ref))
+                    except RayTaskError as e:
+                        cause = e.cause if isinstance(getattr(e, "cause", None), BaseException) else e
+                        yield Outcome(i, error=describe(cause))
+                    except ray.exceptions.RayError as e:  # worker or node died, after Ray's one retry
+                        yield Outcome(i, error=f"worker died twice ({type(e).__name__})", attempts=2)
+        except BaseException:
+            for ref in refs:
+                ray.cancel(ref, force=True)
+            raise
+
+    def close(self) -> None:
+        if self._started and self.ray.is_initialized():
+            self.ray.shutdown()
+            self._started = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+Executor = SerialExecutor | ProcessExecutor | RayExecutor
+
+
+def make_executor(workers: int | None = None, ray: bool = False, ray_address: str | None = None) -> Executor:
+    """``RayExecutor`` if ``ray`` or ``ray_address`` (``workers`` CPUs for a local instance),
+    else ``ProcessExecutor(workers)``, or ``SerialExecutor`` for one worker (``None``: all cores)."""
+    if ray or ray_address:
+        return RayExecutor(ray_address, num_cpus=workers)
+    n = default_workers() if workers is None else int(workers)
+    if n < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    return SerialExecutor() if n == 1 else ProcessExecutor(n)
+
+
+__all__ = ["Outcome", "SerialExecutor", "ProcessExecutor", "RayExecutor", "make_executor", "MissingExtraError",
+           "default_workers", "RAY_EXTRA"]

@@ -1,0 +1,158 @@
+"""The executor seam: serial, local processes and Ray give bit-identical episodes; dying workers
+are retried once then reported; a run killed with SIGKILL resumes to the uninterrupted summary."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.lab.episodes import EpisodeStore, EpisodeTask, Failure, run_episodes
+from agents.lab.evaluation import evaluate
+from agents.lab.executors import MissingExtraError, Outcome, ProcessExecutor, SerialExecutor, make_executor
+
+ROOT = Path(__file__).resolve().parents[2]
+TIMING = {"ms_per_step"}
+"""Measured compute time: the only metric allowed to differ between executors."""
+
+
+def _same(a, b) -> None:
+    assert [e.seed for e in a.episodes] == [e.seed for e in b.episodes]
+    for x, y in zip(a.episodes, b.episodes, strict=True):
+        assert {k: v for k, v in x.metrics.items() if k not in TIMING} == \
+               {k: v for k, v in y.metrics.items() if k not in TIMING}
+        assert (x.completed, x.steps) == (y.completed, y.steps)
+        for name in ("states", "actions", "ref_positions", "rewards"):
+            np.testing.assert_array_equal(getattr(x.record, name), getattr(y.record, name))
+
+
+def _dies_once(task):
+    """Kills its own process on the first attempt of a task (a marker file remembers it)."""
+    marker, value = task
+    if marker is not None and not os.path.exists(marker):
+        Path(marker).write_text("died")
+        os.kill(os.getpid(), signal.SIGKILL)
+    return value * 10
+
+
+def _always_dies(task):
+    if task == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    if task == 3:
+        raise ValueError("bad task")
+    return task
+
+
+POLICIES_UNDER_TEST = [("pid", {"duration_s": 3.0}), ("ppo", {"duration_s": 3.0}), ("mpc", {"duration_s": 1.0})]
+
+
+@pytest.fixture(scope="module")
+def serial_results():
+    return {p: evaluate(p, seeds=[0, 1, 2], overrides=o) for p, o in POLICIES_UNDER_TEST}
+
+
+@pytest.mark.parametrize("workers", [2, 3])
+def test_process_pool_is_bit_identical_to_serial(serial_results, workers):
+    with ProcessExecutor(workers) as ex:
+        for p, o in POLICIES_UNDER_TEST:
+            _same(serial_results[p], evaluate(p, seeds=[0, 1, 2], overrides=o, executor=ex))
+
+
+def test_ray_is_bit_identical_to_serial(serial_results):
+    ray = pytest.importorskip("ray")
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray workers cannot import tests/
+    with make_executor(workers=2, ray=True) as ex:
+        assert ex.name == "ray" and ex.workers == 2
+        for p, o in POLICIES_UNDER_TEST:
+            _same(serial_results[p], evaluate(p, seeds=[0, 1, 2], overrides=o, executor=ex))
+        outs = sorted(ex.imap(_always_dies, [0, 1, 2, 3, 4]), key=lambda o: o.index)
+        assert [o.error for o in outs][:2] == [None, None]
+        assert [o.value for o in outs if o.error is None] == [0, 1, 4]
+        assert "died" in outs[2].error and outs[2].attempts == 2 and outs[3].error == "ValueError: bad task"
+
+
+def test_missing_ray_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(MissingExtraError, match=r"quad-formation\[ray\]"):
+        make_executor(ray=True)
+
+
+def test_a_dying_worker_is_retried_once_then_reported(tmp_path):
+    tasks = [(str(tmp_path / f"m{i}") if i in (1, 4) else None, i) for i in range(6)]
+    with ProcessExecutor(2) as ex:
+        outs = sorted(ex.imap(_dies_once, tasks), key=lambda o: o.index)
+        assert [o.value for o in outs] == [0, 10, 20, 30, 40, 50] and all(o.error is None for o in outs)
+        assert [o.attempts for o in outs] == [1, 2, 1, 1, 2, 1]
+        outs = sorted(ex.imap(_always_dies, range(6)), key=lambda o: o.index)
+    assert [o.value for o in outs if o.error is None] == [0, 1, 4, 5]
+    assert outs[2].error.startswith("worker died twice") and outs[2].attempts == 2
+    assert outs[3].error == "ValueError: bad task" and outs[3].attempts == 1
+    serial = list(SerialExecutor().imap(_always_dies, [3]))
+    assert serial == [Outcome(0, None, "ValueError: bad task", 1)]
+
+
+def test_failed_episodes_are_reported_and_the_rest_goes_on(tmp_path):
+    tasks = [EpisodeTask("pid", "paper", s, {"duration_s": 1.0}, {"gains": g}) for s, g in
+             [(0, "tuned"), (1, "no_such_gains"), (2, "tuned")]]
+    store = EpisodeStore(tmp_path)
+    out = run_episodes(tasks, SerialExecutor(), store)
+    assert isinstance(out[1], Failure) and out[1].seed == 1 and "no_such_gains" in out[1].reason
+    assert out[0].steps == out[2].steps == 4
+    assert len(list(tmp_path.glob("*.json"))) == 2 and not list(tmp_path.glob(".*"))
+
+
+def test_store_resumes_only_matching_settings(tmp_path):
+    store = EpisodeStore(tmp_path)
+    task = EpisodeTask("pid", "paper", 0, {"duration_s": 1.0})
+    first = run_episodes([task], store=store)[0]
+    again = store.load(task)
+    assert again.metrics == first.metrics and again.record is not None
+    np.testing.assert_array_equal(again.record.states, first.record.states)
+    assert store.load(EpisodeTask("pid", "paper", 0, {"duration_s": 2.0})) is None  # other settings
+    assert store.load(EpisodeTask("pid", "paper", 1, {"duration_s": 1.0})) is None  # other seed
+    js, _ = store.paths(task)
+    data = json.loads(js.read_text())
+    data["settings"]["policy_kwargs"] = {"gains": "datagen"}
+    js.write_text(json.dumps(data))
+    assert store.load(task) is None  # a file whose settings differ is not reused
+
+
+def _evaluate_cmd(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "agents.cli", "evaluate", "--policy", "pid", "--duration", "8", "--seeds", "0-7",
+            "--out", str(out), "--no-plots", "--quiet", *extra]
+
+
+def _summary(out: Path) -> dict:
+    data = json.loads((out / "pid_paper_summary.json").read_text())
+    for e in data["episodes"]:
+        e["metrics"] = {k: v for k, v in e["metrics"].items() if k not in TIMING}
+    return {k: data[k] for k in ("episodes", "seeds", "failed")} | {
+        "summary": {k: v for k, v in data["summary"].items() if k not in TIMING}}
+
+
+def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_summary(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    subprocess.run(_evaluate_cmd(full, "--workers", "1"), check=True, env=env, capture_output=True, timeout=600)
+    proc = subprocess.Popen(_evaluate_cmd(killed, "--workers", "2"), env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    episodes = killed / "episodes"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and len(list(episodes.glob("*.json"))) < 3:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the run and its workers, no clean-up
+    proc.wait()
+    done = len(list(episodes.glob("*.json")))
+    assert 3 <= done < 8, f"the run should be killed mid-way, it had {done} of 8 episodes"
+    assert not (killed / "pid_paper_summary.json").exists()
+    res = subprocess.run(_evaluate_cmd(killed, "--workers", "2", "--resume"), check=True, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert f"resuming: {done} of 8 episodes" in res.stdout
+    assert _summary(killed) == _summary(full)
