@@ -6,7 +6,7 @@ scenario, the ``make_config`` overrides and the seed. ``fly(task)`` builds a fre
 a fresh policy for it and flies ``evaluation.run_episode``, so an episode's result depends
 on nothing else: not on the episodes before it in the same process, not on the executor,
 not on the number of workers (``tests/integration/test_executors.py`` holds serial, process
-pool and Ray results bit-identical; only the measured ``ms_per_step`` differs).
+pool and Ray results bit-identical; only the measured compute times ``ms_*`` differ, ``is_timing``).
 
 ``run_episodes(tasks, executor, store)`` returns one ``EpisodeResult`` or ``Failure`` per
 task, in task order, with one progress bar over all of them. With an ``EpisodeStore``:
@@ -167,6 +167,12 @@ def progress_bar(total: int, enabled: bool, desc: str, unit: str = "seed"):
 STORE_FORMAT = "quad-formation-episode/1"
 
 
+def is_timing(metric: str) -> bool:
+    """Whether a ``compute_metrics`` key is a measured compute time (``ms_*``: ``ms_per_step``,
+    ``ms_per_period``), the only figures that differ between runs, executors and workers."""
+    return metric.startswith("ms_")
+
+
 @dataclass(frozen=True)
 class EpisodeTask:
     """One episode to fly: ``policy`` (registry name or class), its ``policy_kwargs``, the
@@ -321,4 +327,4 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
 
 
 __all__ = ["EpisodeResult", "EpisodeTask", "EpisodeStore", "Failure", "PolicySpec", "build_config", "fly", "jsonable",
-           "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name"]
+           "is_timing", "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name"]

@@ -14,20 +14,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.lab.episodes import EpisodeStore, EpisodeTask, Failure, run_episodes
+from agents.lab.episodes import EpisodeStore, EpisodeTask, Failure, is_timing, run_episodes
 from agents.lab.evaluation import evaluate
 from agents.lab.executors import MissingExtraError, Outcome, ProcessExecutor, SerialExecutor, make_executor
 
 ROOT = Path(__file__).resolve().parents[2]
-TIMING = {"ms_per_step"}
-"""Measured compute time: the only metric allowed to differ between executors."""
 
 
 def _same(a, b) -> None:
     assert [e.seed for e in a.episodes] == [e.seed for e in b.episodes]
     for x, y in zip(a.episodes, b.episodes, strict=True):
-        assert {k: v for k, v in x.metrics.items() if k not in TIMING} == \
-               {k: v for k, v in y.metrics.items() if k not in TIMING}
+        assert {k: v for k, v in x.metrics.items() if not is_timing(k)} == \
+               {k: v for k, v in y.metrics.items() if not is_timing(k)}
         assert (x.completed, x.steps) == (y.completed, y.steps)
         for name in ("states", "actions", "ref_positions", "rewards"):
             np.testing.assert_array_equal(getattr(x.record, name), getattr(y.record, name))
@@ -132,9 +130,9 @@ def _evaluate_cmd(out: Path, *extra: str) -> list[str]:
 def _summary(out: Path) -> dict:
     data = json.loads((out / "pid_paper_summary.json").read_text())
     for e in data["episodes"]:
-        e["metrics"] = {k: v for k, v in e["metrics"].items() if k not in TIMING}
+        e["metrics"] = {k: v for k, v in e["metrics"].items() if not is_timing(k)}
     return {k: data[k] for k in ("episodes", "seeds", "failed")} | {
-        "summary": {k: v for k, v in data["summary"].items() if k not in TIMING}}
+        "summary": {k: v for k, v in data["summary"].items() if not is_timing(k)}}
 
 
 def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_summary(tmp_path):
