@@ -14,7 +14,7 @@ configuration names, all listing the valid values; an ``--out`` that cannot be w
 missing optional extra: the message names the ``pip install`` to run). Every error is one
 line on stderr, and every check runs before any episode: ``--out`` (a row's ``output``
 kind) and the extras a command ``needs`` are checked by ``main`` itself. A command with an
-output folder records what it wrote in ``<out>/manifest.json`` (``agents.lab.manifest``).
+output folder records what it wrote in ``<out>/<stem>_manifest.json`` (``agents.lab.manifest``).
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Subcommand] | Non
         return 1
     if before is not None:
         line = shlex.join(["quad-formation", *(sys.argv[1:] if argv is None else argv)])
-        manifest.record_run(Path(out), before, line)
+        manifest.record_run(Path(out), before, line, cmd.stem(args) if cmd.stem else cmd.name)
     return code
 
 

@@ -194,7 +194,7 @@ def _run_render(args: argparse.Namespace) -> int:
 
 COMMANDS = (
     Subcommand("evaluate", "run a policy on a scenario over seeds: metrics table, figures and files",
-               _add_evaluate, _run_evaluate, output="dir"),
+               _add_evaluate, _run_evaluate, output="dir", stem=lambda a: f"{a.policy}_{a.scenario}"),
     Subcommand("generate-data", "fly the PID on random step references and write the RNN training data",
                _add_generate_data, _run_generate_data, output="file", suffixes=(".npz",)),
     Subcommand("render", "fly one episode and write it as a GIF or MP4 animation", _add_render, _run_render,

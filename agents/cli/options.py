@@ -26,7 +26,8 @@ class Subcommand:
 
     ``output``: what ``--out`` names, checked before ``run`` starts: ``"dir"`` (a folder; the run
     records ``manifest.json`` there), ``"file"`` (a file; ``suffixes`` the allowed endings) or
-    ``""`` (no ``--out``). ``needs``: ``(module, extra)`` pairs the command cannot run without."""
+    ``""`` (no ``--out``). ``needs``: ``(module, extra)`` pairs the command cannot run without.
+    ``stem(args)``: the name of the run's manifest, ``<stem>_manifest.json`` (default: the command name)."""
 
     name: str
     help: str
@@ -35,6 +36,7 @@ class Subcommand:
     output: str = ""
     suffixes: tuple[str, ...] = ()
     needs: tuple[tuple[str, str], ...] = ()
+    stem: Callable[[argparse.Namespace], str] | None = None
 
 
 class UsageError(ValueError):

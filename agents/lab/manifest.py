@@ -1,12 +1,15 @@
-"""What a run wrote: ``<out>/manifest.json``, and the earlier run's leftovers set aside.
+"""What a run wrote: ``<out>/<stem>_manifest.json``, and the same run's earlier leftovers set aside.
 
 Every ``quad-formation`` command with an output folder records, when it finishes, the
-files it wrote (relative path, bytes, SHA-256) with the command line and the time. The
-files the *previous* manifest listed that this run did not write again are stale (e.g.
-a policy left out of the new ``compare``): they move to ``<out>/previous-<time of that
-run>/`` instead of sitting beside the new summary, so nothing is lost and nothing is
-mixed. Files no manifest lists are never touched; ``episodes/`` (the harness's resume
-store) is not part of the manifest.
+files it wrote (relative path, bytes, SHA-256) with the command line and the time, in a
+manifest named after what it produced (``compare_manifest.json``, ``sweep_manifest.json``,
+``pid_paper_manifest.json`` for ``evaluate --policy pid --scenario paper``...). The files
+the *previous* manifest of that name listed that this run did not write again are stale
+(e.g. a policy left out of the new ``compare``): they move to ``<out>/previous-<time of
+that run>/`` instead of sitting beside the new summary, so nothing is lost and nothing is
+mixed. Files no manifest of that name lists are never touched (so ``evaluate`` of two
+policies into one folder keeps both); ``episodes/`` (the harness's resume store) is not
+part of a manifest.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 MANIFEST = "manifest.json"
+"""Suffix of every manifest's file name: ``<stem>_manifest.json``."""
 EXCLUDED = ("episodes/", "previous-")
 """Relative path prefixes a manifest neither lists nor moves."""
 
@@ -29,7 +33,7 @@ def snapshot(folder: Path) -> dict[str, tuple[int, int]]:
     out = {}
     for path in folder.rglob("*"):
         rel = path.relative_to(folder).as_posix()
-        if path.is_file() and rel != MANIFEST and not rel.startswith(EXCLUDED):
+        if path.is_file() and not rel.endswith((MANIFEST, ".tmp")) and not rel.startswith(EXCLUDED):
             st = path.stat()
             out[rel] = (st.st_size, st.st_mtime_ns)
     return out
@@ -43,15 +47,15 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def record_run(folder: Path, before: dict[str, tuple[int, int]], command: str) -> Path | None:
-    """Write ``folder/manifest.json`` for the files new or changed since ``before`` (a
-    ``snapshot`` taken when the run started) and move the previous run's stale files aside.
-    Returns the manifest path (None if the folder does not exist)."""
+def record_run(folder: Path, before: dict[str, tuple[int, int]], command: str, stem: str = "run") -> Path | None:
+    """Write ``folder/<stem>_manifest.json`` for the files new or changed since ``before`` (a
+    ``snapshot`` taken when the run started) and move the stale files of the previous run with
+    the same manifest aside. Returns the manifest path (None if the folder does not exist)."""
     if not folder.is_dir():
         return None
     now = snapshot(folder)
     written = sorted(rel for rel, sig in now.items() if before.get(rel) != sig)
-    path = folder / MANIFEST
+    path = folder / f"{stem}_{MANIFEST}"
     previous: dict[str, Any] = {}
     if path.is_file():
         try:
@@ -74,7 +78,7 @@ def record_run(folder: Path, before: dict[str, tuple[int, int]], command: str) -
         "files": [{"path": rel, "bytes": now[rel][0], "sha256": _sha256(folder / rel)} for rel in written],
         "moved_from_previous_run": {"to": moved_to.name, "files": stale} if moved_to else None,
     }
-    tmp = path.with_name(MANIFEST + ".tmp")
+    tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(manifest, indent=2) + "\n")
     tmp.replace(path)
     return path

@@ -32,7 +32,9 @@ def test_evaluate_smoke(tmp_path, capsys):
     assert "iae" in out and "completed episodes: 2/2" in out
     names = {p.name for p in tmp_path.iterdir()}
     assert {"pid_paper_seed0.npz", "pid_paper_seed1.npz", "pid_paper_summary.json", "pid_paper_table.txt",
-            "pid_paper_seed0_formation_3d.png", "pid_paper_seed0_states.png"} <= names
+            "pid_paper_seed0_formation_3d.png", "pid_paper_seed0_states.png", "pid_paper_manifest.json"} <= names
+    listed = {f["path"] for f in json.loads((tmp_path / "pid_paper_manifest.json").read_text())["files"]}
+    assert listed == names - {"pid_paper_manifest.json"}
     summary = json.loads((tmp_path / "pid_paper_summary.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["episodes"][0]["steps"] == 8
 

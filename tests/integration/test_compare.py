@@ -76,7 +76,7 @@ def test_compare_smoke(runs):
              "mpc_paper_seed0_relative_errors.png", "pid_paper_seed0.npz", "mpc_paper_summary.json", "compare_table.md")
     for name in names:
         assert (folder / name).exists(), name
-    manifest = json.loads((folder / "manifest.json").read_text())  # the run records what it wrote
+    manifest = json.loads((folder / "compare_manifest.json").read_text())  # the run records what it wrote
     assert set(names) <= {f["path"] for f in manifest["files"]}
     assert manifest["command"].startswith("quad-formation compare")
     # common random numbers: both controllers flew the same seed for the same number of steps
