@@ -34,7 +34,8 @@ def test_evaluate_smoke(tmp_path, capsys):
     assert {"pid_paper_seed0.npz", "pid_paper_seed1.npz", "pid_paper_summary.json", "pid_paper_table.txt",
             "pid_paper_seed0_formation_3d.png", "pid_paper_seed0_states.png", "pid_paper_manifest.json"} <= names
     listed = {f["path"] for f in json.loads((tmp_path / "pid_paper_manifest.json").read_text())["files"]}
-    assert listed == names - {"pid_paper_manifest.json"}
+    files = {p.name for p in tmp_path.iterdir() if p.is_file()}  # episodes/ is the resume store, not listed
+    assert listed == files - {"pid_paper_manifest.json"}
     summary = json.loads((tmp_path / "pid_paper_summary.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["episodes"][0]["steps"] == 8
 
