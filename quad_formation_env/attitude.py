@@ -25,9 +25,9 @@ DEFAULT_GAINS = AttitudeGains()
 """The env's default attitude-loop gains (``EnvConfig.attitude_gains``)."""
 
 
-@njit(**_JIT)
-def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high, out):
-    """PD torques for one quad: s (12,) state, pn packed nominal parameters; writes U2..U4 into out[1:4].
+@njit(inline="always", **_JIT)
+def attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high):
+    """PD torques (U2, U3, U4) [N m] for one quad: s a (12,) state or 12-tuple, pn packed nominal parameters.
 
     The angle errors are clamped to ``gains[7:10]`` (``AttitudeGains.max_rate_radps``; inf: none)."""
     e_phi = min(max(ref_phi - s[PHI], -gains[7]), gains[7])
@@ -36,9 +36,15 @@ def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high
     a_phi = gains[0] * e_phi - gains[3] * s[PHIDOT]
     a_theta = gains[1] * e_theta - gains[4] * s[THETADOT]
     a_psi = gains[2] * e_psi - gains[5] * s[PSIDOT]
-    out[1] = min(max(a_phi * pn[P_IXX] / pn[P_ARM], u_low[1]), u_high[1])
-    out[2] = min(max(a_theta * pn[P_IYY] / pn[P_ARM], u_low[2]), u_high[2])
-    out[3] = min(max(a_psi * pn[P_IZZ], u_low[3]), u_high[3])
+    return (min(max(a_phi * pn[P_IXX] / pn[P_ARM], u_low[1]), u_high[1]),
+            min(max(a_theta * pn[P_IYY] / pn[P_ARM], u_low[2]), u_high[2]),
+            min(max(a_psi * pn[P_IZZ], u_low[3]), u_high[3]))
+
+
+@njit(**_JIT)
+def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high, out):
+    """PD torques for one quad: s (12,) state, pn packed nominal parameters; writes U2..U4 into out[1:4]."""
+    out[1], out[2], out[3] = attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high)
 
 
 @njit(**_JIT)
@@ -60,24 +66,35 @@ def _torque_kernel(states, att_ref, gains, p, u_low, u_high, out):
 
 
 @njit(**_JIT)
+def closed_loop_quad_nb(x, u_trans, psi_ref, gains, p, pn, u_low, u_high, wind, noise, h, n_sub, out, u_mean):
+    """One quad over one control period in translational mode: x (12,) -> out (12,); [U1, u_x, u_y]
+    held, the attitude loop closed at every substep; wind (n_sub, 3), noise (n_sub, 6) or (0, 6)
+    as ``dynamics.zoh_quad_nb``; u_mean (4,) gets the mean applied [U1..U4]."""
+    s = dynamics.load12_nb(x)
+    ux, uy = cap_tilt_nb(u_trans[1], u_trans[2], gains[6])
+    ref_phi, ref_theta = dynamics.tilt_from_translational(ux, uy, psi_ref)
+    u1 = u_trans[0]
+    noisy = noise.shape[0] > 0
+    m1 = m2 = m3 = m4 = 0.0
+    for i in range(n_sub):
+        u2, u3, u4 = attitude_torques3_nb(s, ref_phi, ref_theta, psi_ref, gains, pn, u_low, u_high)
+        om = dynamics.gyro_speed_nb(u1, u2, u3, u4, p)
+        s = dynamics.rk4_12_nb(s, u1, u2, u3, u4, om, p, wind[i, 0], wind[i, 1], wind[i, 2], h)
+        if noisy:
+            s = dynamics.add_noise12_nb(s, noise, i)
+        m1 += u1 / n_sub
+        m2 += u2 / n_sub
+        m3 += u3 / n_sub
+        m4 += u4 / n_sub
+    dynamics.store12_nb(s, out)
+    u_mean[0], u_mean[1], u_mean[2], u_mean[3] = m1, m2, m3, m4
+
+
+@njit(**_JIT)
 def _closed_loop_kernel(states, u_trans, psi_ref, gains, p, pn, u_low, u_high, wind, noise, h, n_sub, out, u_mean):
-    k = np.empty((5, STATE_DIM))
-    s = np.empty(STATE_DIM)
-    u = np.empty(INPUT_DIM)
     for b in range(states.shape[0]):
-        s[:] = states[b]
-        ux, uy = cap_tilt_nb(u_trans[b, 1], u_trans[b, 2], gains[6])
-        ref_phi, ref_theta = dynamics.tilt_from_translational(ux, uy, psi_ref[b])
-        u[0] = u_trans[b, 0]
-        u_mean[b] = 0.0
-        for i in range(n_sub):
-            attitude_torques_nb(s, ref_phi, ref_theta, psi_ref[b], gains, pn, u_low, u_high, u)
-            dynamics.rk4_nb(s, u, p, wind[b], h, s, k)
-            if noise.shape[1] > 0:
-                dynamics.add_noise_nb(s, noise[b, i])
-            for j in range(INPUT_DIM):
-                u_mean[b, j] += u[j] / n_sub
-        out[b] = s
+        closed_loop_quad_nb(states[b], u_trans[b], psi_ref[b], gains, p, pn, u_low, u_high, wind[b], noise[b], h,
+                            n_sub, out[b], u_mean[b])
 
 
 def attitude_torques(

@@ -3,68 +3,71 @@
 Arrays only (no dicts, no agent names): the ParallelEnv drives it with M = 1 and
 the vector env with M > 1. All leading shapes are ``(M, N, ...)``.
 
-One control step (``step``):
+One control step (``step``) is one compiled call, per swarm (swarms in parallel
+over threads for large batches, see ``num_threads``):
 
 1. Actions ``(M, N, A)`` in physical units are checked (non-finite values of live
    quads raise ``ValueError`` before anything changes) and clipped to the action
    box; agents already done keep their previous action and their state is frozen.
-2. Each swarm draws its disturbances from its own ``numpy.random.Generator``
-   (``DisturbanceProcess``: white-noise velocity increments per physics substep and
-   the held wind), so swarm m of a batch produces exactly what a single env seeded
-   with the same generator produces: one generator per swarm, consumed in the same
-   order (reset: initial-position spread ``(N, 3)`` then gust ``(3,)``; step: noise
-   ``(N, n_substeps, 6)`` then gust kick ``(3,)``), and the physics loops quad by
-   quad, so batching changes no bit.
-3. One compiled kernel call then does the rest: clipping; the physics, i.e. the
-   compiled RK4 zero-order-hold kernel behind ``dynamics.step`` (``thrust_torque``)
-   or the closed attitude loop behind ``attitude.step_translational``
-   (``translational``), called on flat arrays without the front ends' broadcasting
-   (tests check both paths agree bit for bit); then per swarm: crash predicates
+2. Disturbances are common random numbers (``disturbances``): each episode of a
+   swarm has a 64-bit key drawn from the swarm's ``numpy.random.Generator`` at reset
+   (after the initial-position spread ``(N, 3)``), and the white noise of quad q and
+   the swarm's gust at physics substep t are pure functions of (key, q, t). So a seed
+   gives the same realization at any batch size, control rate and thread count.
+3. The physics: the compiled zero-order hold of ``dynamics`` (``thrust_torque``) or
+   the closed attitude loop of ``attitude`` (``translational``), the same per-quad
+   functions as the front ends ``dynamics.step`` / ``attitude.step_translational``
+   (tests check they agree bit for bit); then crash predicates
    (``rewards.crash_reasons_nb``), per-agent references (Remark 1: the leader tracks
    the trajectory; follower i tracks ``p_leader(k) + offset_i``, preview
    ``p_leader(k) + offset_i + p_traj(k+j) - p_traj(k)``; once the leader is done the
    followers trace ``p_traj(k)`` instead of its frozen position), the reward terms
-   (``rewards.reward_terms_nb``) and the observations (the layout and sanitization
-   of ``observations.build_observations``, which tests check it equals exactly).
-   One call keeps the Python overhead per step to a few microseconds.
+   (``rewards.reward_terms_nb``) and the observations
+   (``observations.write_obs_nb``, equal to ``build_observations``).
 
 The trajectory, its derivatives and the eq. (1) attitude reference are tabulated
 once on the control grid ``t_k = k / control_hz``, ``k = 0 .. n_steps + preview_steps``.
 The reference velocity and acceleration of every agent are the trajectory's
 (followers fly parallel to the leader's path).
 
+Threads: ``num_threads`` (constructor), else the environment variable
+``QUAD_FORMATION_THREADS``, else all of numba's threads (``NUMBA_NUM_THREADS``).
+Batches of fewer than ``PARALLEL_MIN_QUADS`` quads run on the calling thread.
+Results do not depend on the thread count (tested).
+
 Note for developers: numba's on-disk cache keys a kernel on its own module's source
 only, so after editing a compiled function these kernels call (``rewards``,
-``dynamics``, ``attitude``) the cached core kernels are stale until ``core.py``
-changes too; ``tests/conftest.py`` drops such stale caches before every test run.
+``dynamics``, ``attitude``, ``disturbances``, ``observations``) the cached core kernels
+are stale until ``core.py`` changes too; ``tests/conftest.py`` drops such stale caches
+before every test run.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from typing import NamedTuple
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from . import rewards
-from .attitude import AttitudeGains, _closed_loop_kernel
+from .attitude import AttitudeGains, closed_loop_quad_nb
 from .config import EnvConfig, RewardWeights
-from .disturbances import DisturbanceProcess
-from .dynamics import _zoh_kernel
+from .disturbances import episode_key, initial_gust_nb, realize_nb, spec
+from .dynamics import zoh_quad_nb
 from .formation import attitude_reference
-from .observations import OBS_BOUND, ObservationLayout
+from .observations import OBS_BOUND, OBS_ORDER, ObservationLayout, write_obs_nb
 from .params import Disturbance, Limits, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, INPUT_NAMES, STATE_DIM, Y, Z
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
-OBS_ORDER = (
-    "state", "ref_position", "ref_velocity", "ref_acceleration", "position_error", "preview", "attitude_ref",
-    "neighbor_rel_position", "neighbor_rel_velocity", "neighbor_mask", "leader_flag", "offset", "time_left",
-)
-"""Observation parts in layout order (the compiled writer checks it against ``ObservationLayout``)."""
-
 TRANSLATIONAL_NAMES = ("U1", "u_x", "u_y")
+PARALLEL_MIN_QUADS = 64
+"""Batches with fewer quads than this step on one thread (starting threads costs more)."""
+THREADS_ENV = "QUAD_FORMATION_THREADS"
 
 
 def action_bounds(config) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
@@ -96,165 +99,212 @@ def hover_action(config) -> np.ndarray:
     return a
 
 
-@njit(**_JIT)
-def _f32(x, bound):
-    """float32 cast + ``nan_to_num`` + clip to [-bound, bound], as ``build_observations`` does."""
-    y = np.float32(x)
-    if y != y:
-        return np.float32(0.0)
-    if y > bound:
-        return np.float32(bound)
-    if y < -bound:
-        return np.float32(-bound)
-    return y
+def resolve_threads(num_threads: int | None) -> int:
+    """The thread count to use: ``num_threads``, else ``$QUAD_FORMATION_THREADS``, else numba's maximum."""
+    if num_threads is None:
+        raw = os.environ.get(THREADS_ENV, "").strip()
+        if not raw:
+            return int(numba.config.NUMBA_NUM_THREADS)
+        try:
+            num_threads = int(raw)
+        except ValueError:
+            raise ValueError(f"{THREADS_ENV} must be a positive integer, got {raw!r}") from None
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    if int(num_threads) != num_threads or not 1 <= num_threads <= top:
+        raise ValueError(f"num_threads must be an integer in [1, {top}] (NUMBA_NUM_THREADS), got {num_threads}")
+    return int(num_threads)
+
+
+class Consts(NamedTuple):
+    """Everything a step needs that does not change (one bundle for the kernels)."""
+
+    translational: bool
+    low: np.ndarray  # (A,) action box
+    high: np.ndarray
+    plant: np.ndarray  # packed plant parameters (params.pack)
+    nominal: np.ndarray  # packed nominal parameters (attitude loop)
+    gains: np.ndarray  # AttitudeGains.vector()
+    psi_ref: float
+    u_low: np.ndarray  # (4,) Table 2 input limits
+    u_high: np.ndarray
+    h: float  # physics substep [s]
+    n_sub: int
+    n_steps: int
+    table: np.ndarray  # (n_steps + H + 1, 12) reference table
+    offsets: np.ndarray  # (N, 3)
+    leader: int
+    adjacency: np.ndarray  # (N, N) bool
+    inv_half_range: np.ndarray  # (A,)
+    settings: np.ndarray  # rewards.settings_vector
+    weights: np.ndarray  # rewards.weights_vector
+    obs_starts: np.ndarray  # (13,) layout offsets
+    bound: float
+    # the fields of disturbances.DisturbanceSpec, flat (numba's parallel loops take no nested tuples)
+    scale: np.ndarray
+    wind_mean: np.ndarray
+    gust_std: float
+    gust_decay: float
+    gust_kick: float
+    noisy: bool
+    gusty: bool
+
+
+class Swarms(NamedTuple):
+    """The mutable simulator state (arrays updated in place by the kernels)."""
+
+    states: np.ndarray  # (M, N, 12)
+    step_count: np.ndarray  # (M,)
+    alive: np.ndarray  # (M, N)
+    prev_actions: np.ndarray  # (M, N, A)
+    keys: np.ndarray  # (M,) uint64 episode keys
+    gust: np.ndarray  # (M, 3) gust at the current substep [m/s]
+
+
+class Outputs(NamedTuple):
+    """Fresh per-step arrays (``SwarmCore.step`` returns them as a dict)."""
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    reward_terms: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    counts: np.ndarray
+    crash_reason: np.ndarray
+    ref_position: np.ndarray
+    path_position: np.ndarray
+    attitude_ref: np.ndarray
+    preview_position: np.ndarray
+    alive_out: np.ndarray
+    clipped: np.ndarray  # (M, N) bool: an action component was clipped
+    actions: np.ndarray  # (M, N, A) the clipped actions (previous ones for done quads)
+    applied: np.ndarray  # (M, N, 4)
 
 
 @njit(**_JIT)
-def _write_obs_nb(states, i, ref_pos, ref_vel, ref_acc, preview, att_ref, offsets, leader, d_com, time_left,
-                  st, bound, o):
-    """Observation of quad i of one swarm into o (D,) float32; layout offsets st (13,)."""
-    n = states.shape[0]
-    s = states[i]
-    for j in range(STATE_DIM):
-        o[st[0] + j] = _f32(s[j], bound)
-    pos = (s[0], s[Y], s[Z])
-    vel = (s[1], s[3], s[5])
-    for c in range(3):
-        o[st[1] + c] = _f32(ref_pos[c], bound)
-        o[st[2] + c] = _f32(ref_vel[c], bound)
-        o[st[3] + c] = _f32(ref_acc[c], bound)
-        o[st[4] + c] = _f32(ref_pos[c] - pos[c], bound)
-        o[st[6] + c] = _f32(att_ref[c], bound)
-        o[st[11] + c] = _f32(offsets[i, c], bound)
-    for j in range(preview.shape[0]):
-        for c in range(3):
-            o[st[5] + 3 * j + c] = _f32(preview[j, c] - pos[c], bound)
-    q = 0
-    for r in range(n):
-        if r == i:
-            continue
-        dx, dy, dz = states[r, 0] - pos[0], states[r, Y] - pos[1], states[r, Z] - pos[2]
-        scale = 1.0 if np.sqrt(dx * dx + dy * dy + dz * dz) <= d_com else 0.0
-        o[st[7] + 3 * q] = _f32(dx * scale, bound)
-        o[st[7] + 3 * q + 1] = _f32(dy * scale, bound)
-        o[st[7] + 3 * q + 2] = _f32(dz * scale, bound)
-        o[st[8] + 3 * q] = _f32((states[r, 1] - vel[0]) * scale, bound)
-        o[st[8] + 3 * q + 1] = _f32((states[r, 3] - vel[1]) * scale, bound)
-        o[st[8] + 3 * q + 2] = _f32((states[r, 5] - vel[2]) * scale, bound)
-        o[st[9] + q] = np.float32(scale)
-        q += 1
-    o[st[10]] = np.float32(1.0 if i == leader else 0.0)
-    o[st[12]] = _f32(time_left, bound)
+def _post_swarm_nb(m, c, sw, out, evaluate):
+    """Bookkeeping of swarm m after its physics (``evaluate``) or for a bare observation.
 
-
-@njit(**_JIT)
-def _post_step_kernel(states, old_states, applied, alive, evaluate, step_count, table, offsets, leader, adjacency,
-                      actions, prev_actions, inv_half_range, settings, weights, obs_starts, n_steps, bound,
-                      reasons, alive_out, terminated, truncated, reward, terms, counts, ref_pos, path_pos, att_ref,
-                      preview, obs):
-    """One control step's bookkeeping for M swarms (see the module docstring).
-
-    For swarms in ``evaluate`` (stepped): freeze done quads (state from ``old_states``,
-    zero ``applied``), advance ``step_count``, crash codes, termination / truncation and
-    the new alive mask, reward terms and their sum. For all swarms: references and
-    observations. ``alive_out`` is the alive mask after the step."""
-    n_env, n = states.shape[0], states.shape[1]
-    h = preview.shape[2]
-    d_com = settings[rewards.S_D_COM]
+    When evaluating: advance ``step_count``, crash codes, termination / truncation,
+    reward terms and their sum. Always: the new alive mask, references, observations."""
+    states, alive, table = sw.states[m], sw.alive[m], c.table
+    n, h = states.shape[0], out.preview_position.shape[2]
+    reasons = out.crash_reason[m]
+    if evaluate:
+        sw.step_count[m] += 1
+        rewards.crash_reasons_nb(states, alive, c.settings, reasons)
+    else:
+        reasons[:] = 0
+    k = min(sw.step_count[m], table.shape[0] - 1 - h)
+    time_up = evaluate and sw.step_count[m] >= c.n_steps
+    for i in range(n):
+        ok = alive[i] and reasons[i] == 0
+        out.terminated[m, i] = alive[i] and reasons[i] != 0
+        out.truncated[m, i] = ok and time_up
+        out.alive_out[m, i] = ok and not time_up
+    ld = c.leader
+    lead_ok = alive[ld] and reasons[ld] == 0
     ref_vel = np.empty((n, 3))
     ref_acc = np.empty(3)
-    trace = np.empty(3)
-    for m in range(n_env):
-        if evaluate[m]:
-            step_count[m] += 1
-            for i in range(n):
-                if not alive[m, i]:
-                    states[m, i, :] = old_states[m, i, :]
-                    applied[m, i, :] = 0.0
-            rewards.crash_reasons_nb(states[m], alive[m], settings, reasons[m])
-        else:
-            reasons[m, :] = 0
-        k = min(step_count[m], table.shape[0] - 1 - h)
-        time_up = evaluate[m] and step_count[m] >= n_steps
-        for i in range(n):
-            ok = alive[m, i] and reasons[m, i] == 0
-            terminated[m, i] = alive[m, i] and reasons[m, i] != 0
-            truncated[m, i] = ok and time_up
-            alive_out[m, i] = ok and not time_up
-        if alive[m, leader] and reasons[m, leader] == 0:
-            trace[0], trace[1], trace[2] = states[m, leader, 0], states[m, leader, Y], states[m, leader, Z]
-        else:
-            trace[0], trace[1], trace[2] = table[k, 0], table[k, 1], table[k, 2]
-        for c in range(3):
-            ref_vel[:, c] = table[k, 3 + c]
-            ref_acc[c] = table[k, 6 + c]
-        for i in range(n):
-            for c in range(3):
-                now = table[k, c]
-                path_pos[m, i, c] = now + offsets[i, c]
-                att_ref[m, i, c] = table[k, 9 + c]
-                if i == leader:
-                    ref_pos[m, i, c] = now
-                    for j in range(h):
-                        preview[m, i, j, c] = table[k + 1 + j, c]
-                else:
-                    base = trace[c] + offsets[i, c]
-                    ref_pos[m, i, c] = base
-                    for j in range(h):
-                        preview[m, i, j, c] = base + (table[k + 1 + j, c] - now)
-        if evaluate[m]:
-            rewards.reward_terms_nb(states[m], alive[m], reasons[m], ref_pos[m], ref_vel,
-                                    att_ref[m], actions[m], prev_actions[m], inv_half_range, adjacency, settings,
-                                    weights, terms[m], counts[m])
-        else:
-            terms[m, :, :] = 0.0
-            counts[m, :, :] = 0
-        for i in range(n):
-            total = 0.0
-            for t in range(terms.shape[2]):
-                total += terms[m, i, t]
-            reward[m, i] = total
-        time_left = max(n_steps - step_count[m], 0) / n_steps
-        for i in range(n):
-            _write_obs_nb(states[m], i, ref_pos[m, i], ref_vel[i], ref_acc, preview[m, i], att_ref[m, i], offsets,
-                          leader, d_com, time_left, obs_starts, bound, obs[m, i])
+    for cc in range(3):
+        ref_vel[:, cc] = table[k, 3 + cc]
+        ref_acc[cc] = table[k, 6 + cc]
+    trace = (states[ld, 0], states[ld, Y], states[ld, Z]) if lead_ok else (table[k, 0], table[k, 1], table[k, 2])
+    ref_pos, preview = out.ref_position[m], out.preview_position[m]
+    for i in range(n):
+        for cc in range(3):
+            now = table[k, cc]
+            out.path_position[m, i, cc] = now + c.offsets[i, cc]
+            out.attitude_ref[m, i, cc] = table[k, 9 + cc]
+            if i == ld:
+                ref_pos[i, cc] = now
+                for j in range(h):
+                    preview[i, j, cc] = table[k + 1 + j, cc]
+            else:
+                base = trace[cc] + c.offsets[i, cc]
+                ref_pos[i, cc] = base
+                for j in range(h):
+                    preview[i, j, cc] = base + (table[k + 1 + j, cc] - now)
+    terms = out.reward_terms[m]
+    if evaluate:
+        rewards.reward_terms_nb(states, alive, reasons, ref_pos, ref_vel, out.attitude_ref[m], out.actions[m],
+                                sw.prev_actions[m], c.inv_half_range, c.adjacency, c.settings, c.weights, terms,
+                                out.counts[m])
+    else:
+        terms[:, :] = 0.0
+        out.counts[m, :, :] = 0
+    for i in range(n):
+        total = 0.0
+        for t in range(terms.shape[1]):
+            total += terms[i, t]
+        out.rewards[m, i] = total
+    time_left = max(c.n_steps - sw.step_count[m], 0) / c.n_steps
+    d_com = c.settings[rewards.S_D_COM]
+    for i in range(n):
+        write_obs_nb(states, i, ref_pos[i], ref_vel[i], ref_acc, preview[i], out.attitude_ref[m, i], c.offsets, ld,
+                     d_com, time_left, c.obs_starts, c.bound, out.obs[m, i])
 
 
 @njit(**_JIT)
-def _step_kernel(translational, acts, alive, active, low, high, prev, clipped, was_clipped, old, new, applied,
-                 plant, nominal, gains, psi, u_low, u_high, wind, noise, h, n_sub,
-                 step_count, table, offsets, leader, adjacency, inv_half_range, settings, weights, obs_starts,
-                 n_steps, bound, reasons, alive_out, terminated, truncated, reward, terms, counts, ref_pos, path_pos,
-                 att_ref, preview, obs):
-    """Clip, integrate and evaluate M swarms in one call (actions of live quads are finite).
-
-    Done quads keep their previous action (``prev``) and, after the physics, their old state."""
-    n_env, n, a = acts.shape
-    for m in range(n_env):
-        for i in range(n):
-            was_clipped[m, i] = False
-            if not alive[m, i]:
-                for j in range(a):
-                    clipped[m, i, j] = prev[m, i, j]
+def _step_swarm_nb(m, c, sw, acts, out):
+    """Clip, integrate and evaluate swarm m (actions of its live quads are finite)."""
+    alive, n, a = sw.alive[m], acts.shape[1], acts.shape[2]
+    active = False
+    for i in range(n):
+        out.clipped[m, i] = False
+        active = active or alive[i]
+        for j in range(a):
+            if not alive[i]:
+                out.actions[m, i, j] = sw.prev_actions[m, i, j]
                 continue
-            for j in range(a):
-                x = acts[m, i, j]
-                c = min(max(x, low[j]), high[j])
-                clipped[m, i, j] = c
-                if c != x:
-                    was_clipped[m, i] = True
-    mn = n_env * n
-    if translational:
-        _closed_loop_kernel(old.reshape((mn, STATE_DIM)), clipped.reshape((mn, a)), psi, gains, plant, nominal, u_low,
-                            u_high, wind.reshape((mn, 3)), noise, h, n_sub, new.reshape((mn, STATE_DIM)),
-                            applied.reshape((mn, INPUT_DIM)))
-    else:
-        _zoh_kernel(old.reshape((mn, STATE_DIM)), clipped.reshape((mn, a)), plant, wind.reshape((mn, 3)), noise, h,
-                    n_sub, new.reshape((mn, STATE_DIM)))
-        applied[:] = clipped
-    _post_step_kernel(new, old, applied, alive, active, step_count, table, offsets, leader, adjacency, clipped, prev,
-                      inv_half_range, settings, weights, obs_starts, n_steps, bound, reasons, alive_out, terminated,
-                      truncated, reward, terms, counts, ref_pos, path_pos, att_ref, preview, obs)
+            x = acts[m, i, j]
+            v = min(max(x, c.low[j]), c.high[j])
+            out.actions[m, i, j] = v
+            if v != x:
+                out.clipped[m, i] = True
+    out.applied[m, :, :] = 0.0
+    if active:  # a swarm with every quad done is frozen: no draws, no time
+        wind = np.empty((c.n_sub, 3))
+        noise = np.empty((n, c.n_sub if c.noisy else 0, 6))
+        realize_nb(sw.keys[m], sw.step_count[m] * c.n_sub, c.n_sub, n, c, sw.gust[m], wind, noise)
+        for i in range(n):
+            if not alive[i]:
+                continue
+            s = sw.states[m, i]
+            if c.translational:
+                closed_loop_quad_nb(s, out.actions[m, i], c.psi_ref, c.gains, c.plant, c.nominal, c.u_low, c.u_high,
+                                    wind, noise[i], c.h, c.n_sub, s, out.applied[m, i])
+            else:
+                zoh_quad_nb(s, out.actions[m, i], c.plant, wind, noise[i], c.h, c.n_sub, s)
+                out.applied[m, i, :] = out.actions[m, i, :]
+    _post_swarm_nb(m, c, sw, out, active)
+    sw.prev_actions[m, :, :] = out.actions[m, :, :]
+
+
+@njit(**_JIT)
+def _step_serial(c, sw, acts, out):
+    for m in range(acts.shape[0]):
+        _step_swarm_nb(m, c, sw, acts, out)
+
+
+@njit(parallel=True, **_JIT)
+def _step_parallel(c, sw, acts, out):
+    for m in prange(acts.shape[0]):
+        _step_swarm_nb(m, c, sw, acts, out)
+
+
+@njit(**_JIT)
+def _observe_kernel(c, sw, out):
+    for m in range(sw.states.shape[0]):
+        _post_swarm_nb(m, c, sw, out, False)
+
+
+def entry_point(dispatcher, *args):
+    """The compiled entry of ``dispatcher`` for the types of ``args`` (compiled or loaded from the cache
+    now). Calling it skips numba's per-call type dispatch, which costs ~15 us for bundles of arrays;
+    callers must pass arguments of exactly these types."""
+    sig = tuple(numba.typeof(a) for a in args)
+    dispatcher.compile(sig)
+    return dispatcher.overloads[sig].entry_point
 
 
 class SwarmCore:
@@ -263,10 +313,11 @@ class SwarmCore:
     Attributes (read them, do not rebind): ``states (M, N, 12)`` float64 [m, m/s, rad,
     rad/s]; ``step_count (M,)`` control steps since reset; ``alive (M, N)`` quads not
     done; ``prev_actions (M, N, A)`` last clipped actions (hover command after reset);
-    ``rngs`` one ``numpy.random.Generator`` per swarm.
+    ``rngs`` one ``numpy.random.Generator`` per swarm; ``keys (M,)`` episode keys;
+    ``num_threads`` threads of the batched step (module docstring).
     """
 
-    def __init__(self, config: EnvConfig, batch_size: int = 1) -> None:
+    def __init__(self, config: EnvConfig, batch_size: int = 1, num_threads: int | None = None) -> None:
         if not isinstance(config, EnvConfig):
             raise ValueError(f"SwarmCore needs an EnvConfig (see make_config), got {type(config).__name__}")
         for name, cls in (("params", QuadParams), ("limits", Limits), ("effects", PlantEffects),
@@ -275,12 +326,13 @@ class SwarmCore:
                 raise ValueError(f"config.{name} must be a {cls.__name__}, got {getattr(config, name)!r}")
         if int(batch_size) != batch_size or batch_size < 1:
             raise ValueError(f"batch_size must be a positive integer, got {batch_size}")
+        self.num_threads = resolve_threads(num_threads)
         self.config = config
         self.batch_size = m = int(batch_size)
         self.n_quads = n = config.n_quads
         self.layout = ObservationLayout(n, config.preview_steps)
         if list(self.layout.sizes) != list(OBS_ORDER):
-            raise RuntimeError("ObservationLayout changed; update core.OBS_ORDER and _write_obs_nb")
+            raise RuntimeError("ObservationLayout changed; update observations.OBS_ORDER and write_obs_nb")
         self.obs_dim = self.layout.size
         self.action_low, self.action_high, self.action_names = action_bounds(config)
         self.action_dim = a = len(self.action_low)
@@ -288,41 +340,40 @@ class SwarmCore:
         self.n_substeps = config.n_substeps
         self.dt_s = config.control_dt_s
         self.n_steps = config.n_steps
-        self._h = self.dt_s / self.n_substeps
+        self._h = 1.0 / config.physics_hz  # not dt / n_substeps: the same bits at every control rate
         self._hover = hover_action(config)
-        self._inv_half_range = 2.0 / (self.action_high - self.action_low)
         self._plant = pack(config.params, config.effects)
-        self._nominal = pack(config.params)
-        self._gains = config.attitude_gains.vector()
-        self._u_low, self._u_high = config.limits.u_low, config.limits.u_high
-        self._psi = np.full(m * n, float(config.psi_ref_rad))
-        self._offsets = np.ascontiguousarray(config.formation.offsets_m, dtype=np.float64)
-        self._init_pos = np.asarray(config.formation.initial_positions_m, dtype=np.float64)
-        self._leader = int(config.formation.leader)
-        self._adjacency = np.ascontiguousarray(config.formation.adjacency, dtype=np.bool_)
-        self._settings = rewards.settings_vector(config)
-        self._weights = rewards.weights_vector(config.rewards)
-        self._obs_starts = np.array([self.layout.slices[name].start for name in OBS_ORDER], dtype=np.int64)
         times = np.arange(self.n_steps + config.preview_steps + 1) * self.dt_s
         p, v, acc = config.trajectory.evaluate(times)
         att = attitude_reference(acc, config.psi_ref_rad, config.params.gravity_mps2)
         self.reference_table = np.ascontiguousarray(np.concatenate([p, v, acc, att], axis=-1), dtype=np.float64)
         """(n_steps + H + 1, 12): trajectory position, velocity, acceleration, attitude reference per control step."""
+        f = config.formation
+        self._offsets = np.ascontiguousarray(f.offsets_m, dtype=np.float64)
+        self._init_pos = np.asarray(f.initial_positions_m, dtype=np.float64)
+        self._consts = Consts(
+            self.translational, self.action_low, self.action_high, self._plant, pack(config.params),
+            config.attitude_gains.vector(), float(config.psi_ref_rad), config.limits.u_low.astype(np.float64),
+            config.limits.u_high.astype(np.float64), self._h, self.n_substeps, self.n_steps, self.reference_table,
+            self._offsets, int(f.leader), np.ascontiguousarray(f.adjacency, dtype=np.bool_),
+            2.0 / (self.action_high - self.action_low), rewards.settings_vector(config),
+            rewards.weights_vector(config.rewards),
+            np.array([self.layout.slices[name].start for name in OBS_ORDER], dtype=np.int64), float(OBS_BOUND),
+            *spec(config.disturbance, config.effects, self._h),
+        )
         self.states = np.zeros((m, n, STATE_DIM))
         self.step_count = np.zeros(m, dtype=np.int64)
         self.alive = np.zeros((m, n), dtype=bool)
         self.prev_actions = np.tile(self._hover, (m, n, 1))
+        self.keys = np.zeros(m, dtype=np.uint64)
+        self._gust = np.zeros((m, 3))
+        self._swarms = Swarms(self.states, self.step_count, self.alive, self.prev_actions, self.keys, self._gust)
         self.rngs: list[np.random.Generator | None] = [None] * m
         self._was_reset = np.zeros(m, dtype=bool)
-        self._dist = [
-            DisturbanceProcess(config.disturbance, config.effects, n, self.dt_s, self.n_substeps) for _ in range(m)
-        ]
-        self._noise = np.zeros((m, n, self.n_substeps, 6))
-        self._no_noise = np.zeros((m * n, 0, 6))
-        self._wind = np.zeros((m, n, 3))
-        self._no_eval = np.zeros(m, dtype=bool)
-        self._dummy_actions = np.zeros((m, n, a))
-        self._dummy_applied = np.zeros((m, n, INPUT_DIM))
+        self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
+        probe = (self._consts, self._swarms, np.zeros((m, n, a)), self._outputs())
+        self._step_kernel = entry_point(_step_parallel if self._parallel else _step_serial, *probe)
+        self._observe = entry_point(_observe_kernel, self._consts, self._swarms, probe[3])
 
     # ------------------------------------------------------------ reset / observe
 
@@ -346,7 +397,8 @@ class SwarmCore:
             state = self.states[m]
             state[:] = 0.0
             state[:, [0, Y, Z]] = self._init_pos + spread
-            self._dist[m].reset(rng)
+            self.keys[m] = episode_key(rng)
+            initial_gust_nb(self.keys[m], self._consts, self._gust[m])
             self.rngs[m] = rng
         self.step_count[mask] = 0
         self.alive[mask] = True
@@ -359,8 +411,10 @@ class SwarmCore:
 
         Returns ``obs (M, N, D)`` float32, ``ref_position``, ``path_position``,
         ``attitude_ref`` ``(M, N, 3)`` and ``time_s (M,)``."""
-        out = self._post(self._no_eval, self._dummy_actions, self.states, self._dummy_applied)
-        return {k: out[k] for k in ("obs", "ref_position", "path_position", "attitude_ref", "time_s")}
+        out = self._outputs()
+        self._observe(self._consts, self._swarms, out)  # writes only ``out``
+        return {"obs": out.obs, "ref_position": out.ref_position, "path_position": out.path_position,
+                "attitude_ref": out.attitude_ref, "time_s": self.step_count * self.dt_s}
 
     # ------------------------------------------------------------ step
 
@@ -392,44 +446,21 @@ class SwarmCore:
             raise ValueError(f"actions must be numeric with shape {shape}: {e}") from e
         if acts.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got {acts.shape}")
-        live = self.alive
+        live = self.alive.copy()
         if not np.isfinite(acts).all():
             self._check_finite(acts, live)
-        m_env, n = self.batch_size, self.n_quads
-        active = live.any(-1)
-        noisy = False
-        for m in range(m_env):
-            if active[m]:
-                noise, wind = self._dist[m].sample(self.rngs[m])
-                self._wind[m] = wind
-                if noise is not None:
-                    noisy = True
-                    if m_env == 1:
-                        self._noise = noise
-                    else:
-                        self._noise[m] = noise
-        noise = self._noise.reshape(m_env * n, self.n_substeps, 6) if noisy else self._no_noise
-        old = self.states
         out = self._outputs()
-        new, applied = np.empty_like(old), np.empty((m_env, n, INPUT_DIM))
-        clipped, was_clipped = np.empty(shape), np.empty((m_env, n), dtype=np.bool_)
-        _step_kernel(
-            self.translational, acts, live, active, self.action_low, self.action_high, self.prev_actions, clipped,
-            was_clipped, old, new, applied, self._plant, self._nominal, self._gains, self._psi, self._u_low,
-            self._u_high, self._wind, noise, self._h, self.n_substeps, self.step_count, self.reference_table,
-            self._offsets, self._leader, self._adjacency, self._inv_half_range, self._settings, self._weights,
-            self._obs_starts, self.n_steps, OBS_BOUND, out["crash_reason"], out["alive_out"], out["terminated"],
-            out["truncated"], out["rewards"], out["reward_terms"], out["counts"], out["ref_position"],
-            out["path_position"], out["attitude_ref"], out["preview_position"], out["obs"],
-        )
-        self.states = new
-        self.prev_actions = clipped
-        self.alive = out.pop("alive_out")
-        out["time_s"] = self.step_count * self.dt_s
-        out["clipped"] = was_clipped
-        out["applied"] = applied
-        out["stepped"] = live
-        return out
+        if self._parallel and numba.get_num_threads() != self.num_threads:
+            numba.set_num_threads(self.num_threads)
+        self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
+        self.alive[:] = out.alive_out
+        return {
+            "obs": out.obs, "rewards": out.rewards, "reward_terms": out.reward_terms, "terminated": out.terminated,
+            "truncated": out.truncated, "counts": out.counts, "crash_reason": out.crash_reason,
+            "ref_position": out.ref_position, "path_position": out.path_position, "attitude_ref": out.attitude_ref,
+            "preview_position": out.preview_position, "time_s": self.step_count * self.dt_s,
+            "clipped": out.clipped, "applied": out.applied, "stepped": live,
+        }
 
     # ------------------------------------------------------------ internals
 
@@ -444,36 +475,15 @@ class SwarmCore:
                 f"({self.action_names[j]}); give a finite value in [{self.action_low[j]}, {self.action_high[j]}]"
             )
 
-    def _outputs(self) -> dict[str, np.ndarray]:
-        m, n = self.batch_size, self.n_quads
-        empty, f64, b = np.empty, np.float64, np.bool_
-        return {
-            "obs": empty((m, n, self.obs_dim), dtype=np.float32),
-            "rewards": empty((m, n), dtype=f64),
-            "reward_terms": empty((m, n, rewards.N_TERMS), dtype=f64),
-            "terminated": empty((m, n), dtype=b),
-            "truncated": empty((m, n), dtype=b),
-            "counts": empty((m, n, len(rewards.COUNTS)), dtype=np.int64),
-            "crash_reason": empty((m, n), dtype=np.int64),
-            "ref_position": empty((m, n, 3), dtype=f64),
-            "path_position": empty((m, n, 3), dtype=f64),
-            "attitude_ref": empty((m, n, 3), dtype=f64),
-            "preview_position": empty((m, n, self.config.preview_steps, 3), dtype=f64),
-            "alive_out": empty((m, n), dtype=b),
-        }
-
-    def _post(self, evaluate: np.ndarray, actions: np.ndarray, old: np.ndarray, applied: np.ndarray) -> dict:
-        """References and observations (and, for swarms in ``evaluate``, the step bookkeeping) without physics."""
-        out = self._outputs()
-        _post_step_kernel(
-            self.states, old, applied, self.alive, evaluate, self.step_count, self.reference_table, self._offsets,
-            self._leader, self._adjacency, actions, self.prev_actions, self._inv_half_range, self._settings,
-            self._weights, self._obs_starts, self.n_steps, OBS_BOUND, out["crash_reason"], out["alive_out"],
-            out["terminated"], out["truncated"], out["rewards"], out["reward_terms"], out["counts"],
-            out["ref_position"], out["path_position"], out["attitude_ref"], out["preview_position"], out["obs"],
+    def _outputs(self) -> Outputs:
+        m, n, a = self.batch_size, self.n_quads, self.action_dim
+        e, f64, b = np.empty, np.float64, np.bool_
+        return Outputs(
+            e((m, n, self.obs_dim), np.float32), e((m, n), f64), e((m, n, rewards.N_TERMS), f64), e((m, n), b),
+            e((m, n), b), e((m, n, len(rewards.COUNTS)), np.int64), e((m, n), np.int64), e((m, n, 3), f64),
+            e((m, n, 3), f64), e((m, n, 3), f64), e((m, n, self.config.preview_steps, 3), f64), e((m, n), b),
+            e((m, n), b), e((m, n, a), f64), e((m, n, INPUT_DIM), f64),
         )
-        out["time_s"] = self.step_count * self.dt_s
-        return out
 
     def path_table(self) -> np.ndarray:
         """(n_steps + 1, N, 3) desired path ``p_traj(t_k) + offset_i`` over the whole scenario [m]."""

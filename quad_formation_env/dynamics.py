@@ -105,80 +105,133 @@ def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     return o2 + o4 - o1 - o3
 
 
+@njit(inline="always", **_JIT)
+def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
+    """(xddot, yddot, zddot) [m/s^2] for velocities, thrust U1, eq. (1) inputs and wind [m/s]."""
+    m = p[P_MASS]
+    return ((ux * u1 - p[8] * (xd - wx)) / m, (uy * u1 - p[9] * (yd - wy)) / m,
+            (uz * u1 - p[10] * (zd - wz)) / m - p[P_G])
+
+
+@njit(inline="always", **_JIT)
+def rotational_accel_nb(phid, thetad, psid, u2, u3, u4, omega_r, p):
+    """(phiddot, thetaddot, psiddot) [rad/s^2] for Euler rates, torques and rotor speed sum."""
+    ixx, iyy, izz, jr = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_JR]
+    return ((thetad * psid * (iyy - izz) + p[P_ARM] * u2 - p[11] * phid - jr * omega_r * thetad) / ixx,
+            (phid * psid * (izz - ixx) + p[P_ARM] * u3 - p[12] * thetad + jr * omega_r * phid) / iyy,
+            (phid * thetad * (ixx - iyy) + u4 - p[13] * psid) / izz)
+
+
 @njit(**_JIT)
 def translational_deriv_nb(xs, xo, u1, ux, uy, uz, p, wind, out, oo):
     """d/dt x^zeta for one quad: reads xs[xo:xo+6], writes out[oo:oo+6]; wind (3,)."""
-    m = p[P_MASS]
-    out[oo] = xs[xo + 1]
-    out[oo + 1] = (ux * u1 - p[8] * (xs[xo + 1] - wind[0])) / m
-    out[oo + 2] = xs[xo + 3]
-    out[oo + 3] = (uy * u1 - p[9] * (xs[xo + 3] - wind[1])) / m
-    out[oo + 4] = xs[xo + 5]
-    out[oo + 5] = (uz * u1 - p[10] * (xs[xo + 5] - wind[2])) / m - p[P_G]
+    ax, ay, az = translational_accel_nb(xs[xo + 1], xs[xo + 3], xs[xo + 5], u1, ux, uy, uz, p,
+                                        wind[0], wind[1], wind[2])
+    out[oo], out[oo + 1], out[oo + 2] = xs[xo + 1], ax, xs[xo + 3]
+    out[oo + 3], out[oo + 4], out[oo + 5] = ay, xs[xo + 5], az
 
 
 @njit(**_JIT)
 def rotational_deriv_nb(xe, xo, u2, u3, u4, omega_r, p, out, oo):
     """d/dt x^eta for one quad: reads xe[xo:xo+6], writes out[oo:oo+6]."""
-    ixx, iyy, izz, jr = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_JR]
-    phid, thetad, psid = xe[xo + 1], xe[xo + 3], xe[xo + 5]
-    out[oo] = phid
-    out[oo + 1] = (thetad * psid * (iyy - izz) + p[P_ARM] * u2 - p[11] * phid - jr * omega_r * thetad) / ixx
-    out[oo + 2] = thetad
-    out[oo + 3] = (phid * psid * (izz - ixx) + p[P_ARM] * u3 - p[12] * thetad + jr * omega_r * phid) / iyy
-    out[oo + 4] = psid
-    out[oo + 5] = (phid * thetad * (ixx - iyy) + u4 - p[13] * psid) / izz
+    a1, a2, a3 = rotational_accel_nb(xe[xo + 1], xe[xo + 3], xe[xo + 5], u2, u3, u4, omega_r, p)
+    out[oo], out[oo + 1], out[oo + 2] = xe[xo + 1], a1, xe[xo + 3]
+    out[oo + 3], out[oo + 4], out[oo + 5] = a2, xe[xo + 5], a3
+
+
+@njit(inline="always", **_JIT)
+def gyro_speed_nb(u1, u2, u3, u4, p):
+    """Omega_r for the gyroscopic term: ``rotor_speed_sum_nb``, or 0 when J_r = 0 (no square roots)."""
+    return rotor_speed_sum_nb(u1, u2, u3, u4, p) if p[P_JR] != 0.0 else 0.0
+
+
+@njit(inline="always", **_JIT)
+def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
+    """d/dt state of one quad as a 12-tuple; s a 12-tuple (or (12,) array), Omega_r given."""
+    ux, uy, uz = thrust_direction_nb(s[PHI], s[THETA], s[PSI])
+    ax, ay, az = translational_accel_nb(s[1], s[3], s[5], u1, ux, uy, uz, p, wx, wy, wz)
+    a1, a2, a3 = rotational_accel_nb(s[7], s[9], s[11], u2, u3, u4, omega_r, p)
+    return (s[1], ax, s[3], ay, s[5], az, s[7], a1, s[9], a2, s[11], a3)
+
+
+@njit(inline="always", **_JIT)
+def _axpy12(s, a, k):
+    return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3], s[4] + a * k[4],
+            s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7], s[8] + a * k[8], s[9] + a * k[9],
+            s[10] + a * k[10], s[11] + a * k[11])
+
+
+@njit(inline="always", **_JIT)
+def rk4_12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz, h):
+    """One RK4 step of length h [s] of one quad in registers: 12-tuple in, 12-tuple out."""
+    k1 = deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz)
+    k2 = deriv12_nb(_axpy12(s, 0.5 * h, k1), u1, u2, u3, u4, omega_r, p, wx, wy, wz)
+    k3 = deriv12_nb(_axpy12(s, 0.5 * h, k2), u1, u2, u3, u4, omega_r, p, wx, wy, wz)
+    k4 = deriv12_nb(_axpy12(s, h, k3), u1, u2, u3, u4, omega_r, p, wx, wy, wz)
+    c = h / 6.0
+    return (s[0] + c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            s[1] + c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            s[2] + c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            s[3] + c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            s[4] + c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            s[5] + c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            s[6] + c * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+            s[7] + c * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+            s[8] + c * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+            s[9] + c * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+            s[10] + c * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+            s[11] + c * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
+
+
+@njit(inline="always", **_JIT)
+def load12_nb(a):
+    """(12,) array -> 12-tuple."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
+
+
+@njit(inline="always", **_JIT)
+def store12_nb(s, a):
+    """12-tuple -> (12,) array a."""
+    a[0], a[1], a[2], a[3], a[4], a[5] = s[0], s[1], s[2], s[3], s[4], s[5]
+    a[6], a[7], a[8], a[9], a[10], a[11] = s[6], s[7], s[8], s[9], s[10], s[11]
+
+
+@njit(inline="always", **_JIT)
+def add_noise12_nb(s, nz, i):
+    """Add the velocity increments nz[i] = [xdot, ydot, zdot, phidot, thetadot, psidot] to a 12-tuple."""
+    return (s[0], s[1] + nz[i, 0], s[2], s[3] + nz[i, 1], s[4], s[5] + nz[i, 2],
+            s[6], s[7] + nz[i, 3], s[8], s[9] + nz[i, 4], s[10], s[11] + nz[i, 5])
 
 
 @njit(**_JIT)
 def full_deriv_nb(s, u, p, wind, out):
     """d/dt state for one quad; s (12,), u (4,), wind (3,), out (12,) in place."""
-    ux, uy, uz = thrust_direction_nb(s[PHI], s[THETA], s[PSI])
-    translational_deriv_nb(s, 0, u[0], ux, uy, uz, p, wind, out, 0)
-    omega_r = rotor_speed_sum_nb(u[0], u[1], u[2], u[3], p) if p[P_JR] != 0.0 else 0.0
-    rotational_deriv_nb(s, 6, u[1], u[2], u[3], omega_r, p, out, 6)
+    d = deriv12_nb(s, u[0], u[1], u[2], u[3], gyro_speed_nb(u[0], u[1], u[2], u[3], p), p,
+                   wind[0], wind[1], wind[2])
+    store12_nb(d, out)
 
 
 @njit(**_JIT)
-def rk4_nb(s, u, p, wind, h, out, k):
-    """One RK4 step of length h [s] for one quad; k (5, 12) is scratch space."""
-    n = s.shape[0]
-    full_deriv_nb(s, u, p, wind, k[0])
-    for j in range(n):
-        k[4, j] = s[j] + 0.5 * h * k[0, j]
-    full_deriv_nb(k[4], u, p, wind, k[1])
-    for j in range(n):
-        k[4, j] = s[j] + 0.5 * h * k[1, j]
-    full_deriv_nb(k[4], u, p, wind, k[2])
-    for j in range(n):
-        k[4, j] = s[j] + h * k[2, j]
-    full_deriv_nb(k[4], u, p, wind, k[3])
-    for j in range(n):
-        out[j] = s[j] + h / 6.0 * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
-
-
-@njit(**_JIT)
-def add_noise_nb(s, noise_row):
-    """Add the (6,) velocity increments [xdot, ydot, zdot, phidot, thetadot, psidot] to s (12,)."""
-    s[1] += noise_row[0]
-    s[3] += noise_row[1]
-    s[5] += noise_row[2]
-    s[7] += noise_row[3]
-    s[9] += noise_row[4]
-    s[11] += noise_row[5]
+def zoh_quad_nb(x, u, p, wind, noise, h, n_sub, out):
+    """Zero-order hold of one quad: x (12,) -> out (12,) after n_sub RK4 steps of h [s] with
+    u (4,) held; wind (n_sub, 3) held over each substep; noise (n_sub, 6) added after each
+    substep (skipped when it has 0 rows). x and out may be the same array."""
+    s = load12_nb(x)
+    u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
+    om = gyro_speed_nb(u1, u2, u3, u4, p)  # inputs are held: once per period, not per derivative
+    noisy = noise.shape[0] > 0
+    for i in range(n_sub):
+        s = rk4_12_nb(s, u1, u2, u3, u4, om, p, wind[i, 0], wind[i, 1], wind[i, 2], h)
+        if noisy:
+            s = add_noise12_nb(s, noise, i)
+    store12_nb(s, out)
 
 
 @njit(**_JIT)
 def _zoh_kernel(states, u, p, wind, noise, h, n_sub, out):
-    k = np.empty((5, STATE_DIM))
-    s = np.empty(STATE_DIM)
+    """states (B, 12), u (B, 4), wind (B, n_sub, 3), noise (B, n_sub, 6) or (B, 0, 6) -> out (B, 12)."""
     for b in range(states.shape[0]):
-        s[:] = states[b]
-        for i in range(n_sub):
-            rk4_nb(s, u[b], p, wind[b], h, s, k)
-            if noise.shape[1] > 0:
-                add_noise_nb(s, noise[b, i])
-        out[b] = s
+        zoh_quad_nb(states[b], u[b], p, wind[b], noise[b], h, n_sub, out[b])
 
 
 @njit(**_JIT)
@@ -251,10 +304,14 @@ def _flat(a: np.ndarray, batch: tuple[int, ...], width: int) -> np.ndarray:
 
 
 def flat_disturbances(batch: tuple[int, ...], n_substeps: int, wind_mps=None, noise=None):
-    """Wind ``(n, 3)`` and noise ``(n, n_substeps, 6)`` (``(n, 0, 6)`` when None) flattened
-    over ``batch`` for the compiled kernels; ``n = prod(batch)``."""
+    """Wind ``(n, n_substeps, 3)`` and noise ``(n, n_substeps, 6)`` (``(n, 0, 6)`` when None)
+    flattened over ``batch`` for the compiled kernels; ``n = prod(batch)``. ``wind_mps`` is
+    ``(..., 3)`` held over the period, or ``(*batch, n_substeps, 3)`` (all dims given) per substep."""
     n = int(np.prod(batch))
-    w = _flat(np.zeros(3) if wind_mps is None else wind_mps, batch, 3)
+    w = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, np.float64)
+    if w.ndim != len(batch) + 2:  # held over the period
+        w = np.broadcast_to(w, batch + (3,))[..., None, :]
+    w = np.ascontiguousarray(np.broadcast_to(w, batch + (n_substeps, 3))).reshape(n, n_substeps, 3)
     if noise is None:
         return w, np.zeros((n, 0, 6))
     nz = np.broadcast_to(np.asarray(noise, np.float64), batch + (n_substeps, 6))
@@ -291,9 +348,10 @@ def step(
     """Advance ``state (..., 12)`` by ``dt_s`` with ``u (..., 4)`` held (zero-order hold).
 
     The period is split into ``n_substeps`` RK4 steps of ``h = dt_s / n_substeps``.
-    ``wind_mps (..., 3)`` is held over the period. ``noise (..., n_substeps, 6)``
-    are velocity increments ``[xdot, ydot, zdot, phidot, thetadot, psidot]`` added
-    after each substep (see ``disturbances``). Returns the new ``(..., 12)`` state.
+    ``wind_mps (..., 3)`` is held over the period, ``(*batch, n_substeps, 3)`` over each
+    substep. ``noise (..., n_substeps, 6)`` are velocity increments
+    ``[xdot, ydot, zdot, phidot, thetadot, psidot]`` added after each substep (see
+    ``disturbances``). Returns the new ``(..., 12)`` state.
     """
     if n_substeps < 1 or not dt_s > 0:
         raise ValueError(f"need dt_s > 0 and n_substeps >= 1, got {dt_s}, {n_substeps}")

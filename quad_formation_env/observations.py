@@ -33,8 +33,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from .state import POSITION, STATE_DIM, VELOCITY
+from .state import POSITION, STATE_DIM, VELOCITY, Y, Z
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 OBS_BOUND = 1.0e6
 
@@ -142,3 +145,63 @@ def build_observations(
     np.nan_to_num(out, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
     np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
     return out
+
+
+# ---------------------------------------------------------------- compiled twin (SwarmCore)
+
+OBS_ORDER = (
+    "state", "ref_position", "ref_velocity", "ref_acceleration", "position_error", "preview", "attitude_ref",
+    "neighbor_rel_position", "neighbor_rel_velocity", "neighbor_mask", "leader_flag", "offset", "time_left",
+)
+"""Observation parts in layout order (the compiled writer checks it against ``ObservationLayout``)."""
+
+
+@njit(**_JIT)
+def _f32(x, bound):
+    """float32 cast + ``nan_to_num`` + clip to [-bound, bound], as ``build_observations`` does."""
+    y = np.float32(x)
+    if y != y:
+        return np.float32(0.0)
+    if y > bound:
+        return np.float32(bound)
+    if y < -bound:
+        return np.float32(-bound)
+    return y
+
+
+@njit(**_JIT)
+def write_obs_nb(states, i, ref_pos, ref_vel, ref_acc, preview, att_ref, offsets, leader, d_com, time_left,
+                  st, bound, o):
+    """Observation of quad i of one swarm into o (D,) float32; layout offsets st (13,)."""
+    n = states.shape[0]
+    s = states[i]
+    for j in range(STATE_DIM):
+        o[st[0] + j] = _f32(s[j], bound)
+    pos = (s[0], s[Y], s[Z])
+    vel = (s[1], s[3], s[5])
+    for c in range(3):
+        o[st[1] + c] = _f32(ref_pos[c], bound)
+        o[st[2] + c] = _f32(ref_vel[c], bound)
+        o[st[3] + c] = _f32(ref_acc[c], bound)
+        o[st[4] + c] = _f32(ref_pos[c] - pos[c], bound)
+        o[st[6] + c] = _f32(att_ref[c], bound)
+        o[st[11] + c] = _f32(offsets[i, c], bound)
+    for j in range(preview.shape[0]):
+        for c in range(3):
+            o[st[5] + 3 * j + c] = _f32(preview[j, c] - pos[c], bound)
+    q = 0
+    for r in range(n):
+        if r == i:
+            continue
+        dx, dy, dz = states[r, 0] - pos[0], states[r, Y] - pos[1], states[r, Z] - pos[2]
+        scale = 1.0 if np.sqrt(dx * dx + dy * dy + dz * dz) <= d_com else 0.0
+        o[st[7] + 3 * q] = _f32(dx * scale, bound)
+        o[st[7] + 3 * q + 1] = _f32(dy * scale, bound)
+        o[st[7] + 3 * q + 2] = _f32(dz * scale, bound)
+        o[st[8] + 3 * q] = _f32((states[r, 1] - vel[0]) * scale, bound)
+        o[st[8] + 3 * q + 1] = _f32((states[r, 3] - vel[1]) * scale, bound)
+        o[st[8] + 3 * q + 2] = _f32((states[r, 5] - vel[2]) * scale, bound)
+        o[st[9] + q] = np.float32(scale)
+        q += 1
+    o[st[10]] = np.float32(1.0 if i == leader else 0.0)
+    o[st[12]] = _f32(time_left, bound)

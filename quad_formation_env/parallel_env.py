@@ -115,8 +115,10 @@ class QuadFormationParallelEnv(ParallelEnv):
     Harness-only attributes: ``env.config`` (with plant effects), ``env.physical_state``
     ((N, 12) float64 copy), ``env.references`` ((N, 3) references of every quad),
     ``env.time_s``. Policies get ``env.public_config``. Randomness: every draw comes from
-    ``env.np_random``, seeded by ``reset(seed)``, in an order that does not depend on the
-    actions (reset: initial spread, gust; each step: white noise of all N quads, gust).
+    ``env.np_random``, seeded by ``reset(seed)``: at reset the initial spread, then one 64-bit
+    disturbance key; the white noise and the gust of the episode are counter-based streams of
+    that key on the physics-substep grid (``disturbances``), so a seed gives the same
+    disturbances whatever the actions, the control rate or the batch size.
 
     ## Version History
 

@@ -7,7 +7,7 @@ import pytest
 
 from quad_formation_env import attitude, dynamics, make_config
 from quad_formation_env.core import SwarmCore
-from quad_formation_env.disturbances import DisturbanceProcess
+from quad_formation_env.disturbances import episode_key, realize, spec
 from quad_formation_env.formation import attitude_reference, position_references
 from quad_formation_env.observations import build_observations
 from quad_formation_env.params import pack
@@ -87,14 +87,16 @@ def test_physics_equals_public_front_ends(mode):
     core.reset([np.random.default_rng(4)])
     twin_rng = np.random.default_rng(4)
     twin_rng.standard_normal((5, 3))
-    proc = DisturbanceProcess(cfg.disturbance, cfg.effects, 5, cfg.control_dt_s, cfg.n_substeps)
-    proc.reset(twin_rng)
+    key = episode_key(twin_rng)
+    assert core.keys[0] == key
+    dist, gust = spec(cfg.disturbance, cfg.effects, 1.0 / cfg.physics_hz), None
     rng = np.random.default_rng(9)
-    for _ in range(6):
+    for k in range(6):
         before = core.states[0].copy()
         act = random_actions(core, rng)[0] * 0.2 + core._hover * 0.8
         out = core.step(act[None])
-        noise, wind = proc.sample(twin_rng)
+        wind, noise, gust = realize(key, dist, 5, k * cfg.n_substeps, cfg.n_substeps, gust)
+        wind = np.broadcast_to(wind, (5, cfg.n_substeps, 3))
         live = out["stepped"][0]
         if mode == "thrust_torque":
             want = dynamics.step(before, act, cfg.params, cfg.control_dt_s, cfg.n_substeps, cfg.effects,

@@ -68,16 +68,17 @@ def test_compiled_derivative_matches_numpy_reference(rng, effects):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 
 
-def test_compiled_zoh_step_matches_numpy_reference(rng):
+@pytest.mark.parametrize("per_substep_wind", [False, True], ids=["held_wind", "wind_per_substep"])
+def test_compiled_zoh_step_matches_numpy_reference(rng, per_substep_wind):
     effects = PlantEffects.paper()
     s, u = random_states(rng, 6), random_inputs(rng, 6)
-    wind = np.array([0.5, 0.2, 0.0])
+    wind = rng.normal(0, 1, (6, 5, 3)) if per_substep_wind else np.array([0.5, 0.2, 0.0])
     noise = rng.normal(0, 0.01, (6, 5, 6))
     got = dynamics.step(s, u, P, 0.25, 5, effects, wind_mps=wind, noise=noise)
     for i in range(6):
         x = s[i].copy()
         for k in range(5):
-            x = reference_rk4(x, u[i], P, effects, wind, 0.05)
+            x = reference_rk4(x, u[i], P, effects, wind[i, k] if per_substep_wind else wind, 0.05)
             x[[1, 3, 5, 7, 9, 11]] += noise[i, k]
         np.testing.assert_allclose(got[i], x, rtol=1e-11, atol=1e-11)
 

@@ -10,21 +10,20 @@ import pytest
 from agents.lab import identification as ident
 from agents.lab.rnn_training import nominal_predictor
 from quad_formation_env import dynamics
-from quad_formation_env.disturbances import DisturbanceProcess
+from quad_formation_env.disturbances import realize, spec
 from quad_formation_env.params import Disturbance, PlantEffects, QuadParams
 
 
 def _hover_under_noise(disturbance: Disturbance, n: int, horizon: int, n_sub: int) -> np.ndarray:
     """``(n, horizon, 12)`` states of n quads hovering from rest under the env's white noise."""
     p = QuadParams()
-    proc = DisturbanceProcess(disturbance, PlantEffects(), n, 0.25, n_sub)
-    rng = np.random.default_rng(0)
+    dist, gust = spec(disturbance, PlantEffects(), 0.25 / n_sub), None
     state = np.zeros((n, 12))
     u = np.tile([p.hover_thrust_n, 0.0, 0.0, 0.0], (n, 1))
     out = []
-    for _ in range(horizon):
-        noise, wind = proc.sample(rng)
-        state = dynamics.step(state, u, p, 0.25, n_sub, None, wind, noise)
+    for k in range(horizon):
+        wind, noise, gust = realize(0, dist, n, k * n_sub, n_sub, gust)
+        state = dynamics.step(state, u, p, 0.25, n_sub, None, np.broadcast_to(wind, (n, n_sub, 3)), noise)
         out.append(state.copy())
     return np.stack(out, 1)
 
