@@ -83,7 +83,8 @@ import numpy as np
 
 from quad_formation_env import dynamics
 from quad_formation_env.attitude import attitude_torques
-from quad_formation_env.config import PublicConfig
+from quad_formation_env.config import ActionMode, PublicConfig
+from quad_formation_env.dynamics import Subsystem
 from quad_formation_env.observations import ObservationLayout, neighbor_indices
 from quad_formation_env.params import AttitudeGains
 from quad_formation_env.state import ATTITUDE, POSITION, ROTATIONAL, TRANSLATIONAL, VELOCITY
@@ -101,10 +102,8 @@ from .mpc_settings import (
     lqr_terminal,
     move_scale,
 )
-from .mpc_solver import SUBSYSTEM_NAMES, SubsystemMPC
+from .mpc_solver import ROT, TRANS, SubsystemMPC
 from .predictors import NominalPredictor, Predictor
-
-TRANS, ROT = dynamics.TRANSLATIONAL_KIND, dynamics.ROTATIONAL_KIND
 
 
 def _settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any]) -> MPCConfig:
@@ -174,7 +173,7 @@ class ConventionalMPC(PolicyBase):
 
     @staticmethod
     def _env_needs(m: MPCConfig) -> dict[str, Any]:
-        return {"action_mode": "translational" if m.inner_loop == "builtin" else "thrust_torque",
+        return {"action_mode": ActionMode.TRANSLATIONAL if m.inner_loop == "builtin" else ActionMode.THRUST_TORQUE,
                 "control_hz": m.env_control_hz, "preview_steps": m.horizon * m.steps_per_period}
 
     @classmethod
@@ -280,13 +279,13 @@ class ConventionalMPC(PolicyBase):
             s.predictor = value
 
     @property
-    def last_problem(self) -> dict[int, tuple]:
-        """Per subsystem kind, the latest DE problem ``(cost, low, high, init)`` (for benchmarks, debugging)."""
+    def last_problem(self) -> dict[Subsystem, tuple]:
+        """Per subsystem (``Subsystem``, or its name), the latest DE problem ``(cost, low, high, init)`` (for benchmarks, debugging)."""
         return {k: s.last_problem for k, s in self.solvers.items() if s.last_problem is not None}
 
     @property
-    def warm_rows(self) -> dict[int, np.ndarray]:
-        """Per subsystem kind, the latest plans ``(N, 3 H_u)`` (the warm starts of eq. 35)."""
+    def warm_rows(self) -> dict[Subsystem, np.ndarray]:
+        """Per subsystem (``Subsystem``, or its name), the latest plans ``(N, 3 H_u)`` (the warm starts of eq. 35)."""
         return {k: s.warm_rows for k, s in self.solvers.items()}
 
     def reset(self, seed: int | None = None) -> None:
@@ -305,7 +304,7 @@ class ConventionalMPC(PolicyBase):
         self.predictor.reset()
 
     def _counts(self) -> dict[str, int]:
-        return {SUBSYSTEM_NAMES[k]: s.n_infeasible for k, s in self.solvers.items()}
+        return {k.value: s.n_infeasible for k, s in self.solvers.items()}
 
     # ------------------------------------------------------------ one control step
 

@@ -313,10 +313,11 @@ class SubsystemCost:
     ``period_s``: the subsystem's MPC period (each input held that long; default the predictor's ``dt_s``).
     """
 
-    def __init__(self, kind, subsystem, predictor, x0, lag, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim,
+    def __init__(self, subsystem, predictor, x0, lag, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim,
                  dulim, agents, fused: bool, period_s: float | None = None) -> None:
         c = np.ascontiguousarray
-        self.kind, self.subsystem, self.predictor = kind, subsystem, predictor
+        self.subsystem, self.predictor = dynamics.Subsystem(subsystem), predictor
+        self.kind = self.subsystem.kind
         self.x0, self.lag, self.u_prev, self.ref, self.comp = c(x0), c(lag), c(u_prev), c(ref), c(comp)
         self.nb_pos, self.coll, self.comm = c(nb_pos), c(coll), c(comm)
         self.w, self.xlim, self.ulim, self.dulim = w, xlim, ulim, dulim
@@ -334,7 +335,7 @@ class SubsystemCost:
     def subset(self, rows) -> SubsystemCost:
         """The same cost restricted to the problems ``rows`` (e.g. one agent's problem, for benchmarks)."""
         rows = np.atleast_1d(np.asarray(rows))
-        return SubsystemCost(self.kind, self.subsystem, self.predictor, self.x0[rows], self.lag[rows],
+        return SubsystemCost(self.subsystem, self.predictor, self.x0[rows], self.lag[rows],
                              self.u_prev[rows], self.ref[rows], self.comp[rows], self.nb_pos[rows], self.coll[rows],
                              self.comm[rows], self.w, self.xlim, self.ulim, self.dulim, self.agents[rows], self.fused,
                              self.period_s)

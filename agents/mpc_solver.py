@@ -13,21 +13,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from quad_formation_env import dynamics
+from quad_formation_env.dynamics import Subsystem
 from quad_formation_env.state import SUB_OUTPUT, wrap_angle
 
 from . import de
 from .mpc_cost import SubsystemCost
 
-TRANS, ROT = dynamics.TRANSLATIONAL_KIND, dynamics.ROTATIONAL_KIND
-SUBSYSTEM_NAMES = {TRANS: "translational", ROT: "rotational"}
+TRANS, ROT = Subsystem.TRANSLATIONAL, Subsystem.ROTATIONAL
 
 
 class SubsystemMPC:
-    """The DE-MPC of one subsystem (``kind``: ``dynamics.TRANSLATIONAL_KIND`` or ``ROTATIONAL_KIND``).
+    """The DE-MPC of one subsystem.
 
     Args:
-        kind: subsystem kind.
+        subsystem: which one (``dynamics.Subsystem``; the predictor and the cost get it as is).
         n_agents: team size (per-agent memories).
         predictor: the prediction model (``agents.predictors.Predictor``); its period for this
             subsystem must be ``period_s``.
@@ -43,11 +42,11 @@ class SubsystemMPC:
         hover_input: ``(3,)`` the input remembered as "applied" before the first solve.
     """
 
-    def __init__(self, kind: int, n_agents: int, predictor, period_s: float, horizon: int, control_horizon: int,
-                 de_config: de.DEConfig, w: np.ndarray, xlim: np.ndarray, ulim: np.ndarray, dulim: np.ndarray,
-                 box: tuple[np.ndarray, np.ndarray], compensation, infeasible_penalty: float, tilt_sin: float,
-                 warm_start: bool, fused: bool, hover_input) -> None:
-        self.kind, self.name = kind, SUBSYSTEM_NAMES[kind]
+    def __init__(self, subsystem: Subsystem, n_agents: int, predictor, period_s: float, horizon: int,
+                 control_horizon: int, de_config: de.DEConfig, w: np.ndarray, xlim: np.ndarray, ulim: np.ndarray,
+                 dulim: np.ndarray, box: tuple[np.ndarray, np.ndarray], compensation, infeasible_penalty: float,
+                 tilt_sin: float, warm_start: bool, fused: bool, hover_input) -> None:
+        self.subsystem = Subsystem(subsystem)
         self.n, self.predictor, self.period_s = int(n_agents), predictor, float(period_s)
         self.horizon, self.control_horizon = int(horizon), int(control_horizon)
         self.de_config, self.w, self.xlim, self.ulim, self.dulim = de_config, w, xlim, ulim, dulim
@@ -76,7 +75,7 @@ class SubsystemMPC:
     def compensation(self, idx: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Eq. (10): ``E (y(k) - y_m(k | k-1))`` per live agent, ``(n, 3)``; zero before the first solve."""
         err = x[:, SUB_OUTPUT] - self.pred_y[idx]
-        if self.kind == ROT:
+        if self.subsystem is ROT:
             err[:, 2] = wrap_angle(err[:, 2])
         return np.where(self.has_prev[idx, None], self.comp_gain * err, 0.0)
 
@@ -85,7 +84,7 @@ class SubsystemMPC:
         rows = self.has_prev[idx]
         known = idx[rows]
         if known.size:
-            self.predictor.observe(self.name, self.prev_x[known], self.prev_u_eff[known], x[rows], known)
+            self.predictor.observe(self.subsystem, self.prev_x[known], self.prev_u_eff[known], x[rows], known)
 
     def solve(self, idx, x0, lag, ref, comp, nb_pos, coll, comm, rng) -> tuple[np.ndarray, dict]:
         """One batched DE call for the live agents ``idx (n,)``.
@@ -97,7 +96,7 @@ class SubsystemMPC:
         """
         n = len(idx)
         u_prev = self.prev_u[idx]
-        cost = SubsystemCost(self.kind, self.name, self.predictor, x0, lag, u_prev, ref, comp, nb_pos, coll, comm,
+        cost = SubsystemCost(self.subsystem, self.predictor, x0, lag, u_prev, ref, comp, nb_pos, coll, comm,
                              self.w, self.xlim, self.ulim, self.dulim, idx, self.fused, self.period_s)
         low, high = (np.broadcast_to(np.tile(b, self.control_horizon), (n, self.dim)) for b in self.box)
         init = None
@@ -116,7 +115,7 @@ class SubsystemMPC:
         self.n_infeasible += int(bad.sum())
         self.n_solves += 1
         plan = best.reshape(n, self.control_horizon, 3).copy()
-        if self.kind == TRANS:
+        if self.subsystem is TRANS:
             norm = np.linalg.norm(plan[..., 1:], axis=-1, keepdims=True)
             plan[..., 1:] *= np.minimum(1.0, self.tilt_sin / np.maximum(norm, 1e-12))
         return plan, {"cost": final, "penalty": penalty, "bad": bad}
@@ -126,7 +125,7 @@ class SubsystemMPC:
 
         ``applied_eff (n, 3)``: the input acting over the coming period as the model sees it (after
         the tilt-lag convention); ``plan (n, H_u, 3)``: the solution (its first input is applied)."""
-        y_next = self.predictor.predict(self.name, x, applied_eff[:, None, :], idx)[:, 0, SUB_OUTPUT]
+        y_next = self.predictor.predict(self.subsystem, x, applied_eff[:, None, :], idx)[:, 0, SUB_OUTPUT]
         self.pred_y[idx] = y_next
         self.prev_u_eff[idx] = applied_eff
         self.prev_u[idx] = plan[:, 0]

@@ -56,10 +56,8 @@ import numpy as np
 
 from quad_formation_env import dynamics
 from quad_formation_env.config import PublicConfig
+from quad_formation_env.dynamics import SUBSYSTEMS, Subsystem
 from quad_formation_env.params import pack
-
-SUBSYSTEMS = ("translational", "rotational")
-SUBSYSTEM_KIND = {"translational": dynamics.TRANSLATIONAL_KIND, "rotational": dynamics.ROTATIONAL_KIND}
 
 
 @runtime_checkable
@@ -85,11 +83,11 @@ class Predictor(Protocol):
         """Apply what was observed this control step (online learning hook)."""
 
 
-def check_subsystem(subsystem: str) -> int:
-    """The ``dynamics`` kind constant of ``subsystem``; ``ValueError`` for an unknown name."""
-    if subsystem not in SUBSYSTEM_KIND:
+def check_subsystem(subsystem: str) -> Subsystem:
+    """``subsystem`` (a ``Subsystem`` or its name) as a ``Subsystem``; ``ValueError`` for an unknown name."""
+    if subsystem not in SUBSYSTEMS:
         raise ValueError(f"unknown subsystem {subsystem!r}; valid: {list(SUBSYSTEMS)}")
-    return SUBSYSTEM_KIND[subsystem]
+    return Subsystem(subsystem)
 
 
 def check_batch(x0: np.ndarray, u_seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -145,10 +143,10 @@ class NominalPredictor:
         self, subsystem: str, x0: np.ndarray, u_seq: np.ndarray, agents: np.ndarray | None = None
     ) -> np.ndarray:
         """``(B, H, 6)`` nominal states at the end of each period; ``agents`` is ignored."""
-        kind = check_subsystem(subsystem)
+        sub = check_subsystem(subsystem)
         x0, u_seq = check_batch(x0, u_seq)
-        rollout = dynamics.translational_rollout if kind == dynamics.TRANSLATIONAL_KIND else dynamics.rotational_rollout
-        return rollout(x0, u_seq, self.compiled_params, self.periods[subsystem], self.n_substeps)
+        rollout = dynamics.translational_rollout if sub is Subsystem.TRANSLATIONAL else dynamics.rotational_rollout
+        return rollout(x0, u_seq, self.compiled_params, self.periods[sub], self.n_substeps)
 
     def reset(self) -> None:
         """Nothing to reset: the nominal model does not adapt."""

@@ -31,7 +31,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
-from quad_formation_env.config import PublicConfig
+from quad_formation_env.config import ActionMode, PublicConfig
 from quad_formation_env.core import action_bounds
 from quad_formation_env.dynamics import translational_inputs
 from quad_formation_env.observations import ObservationLayout
@@ -225,10 +225,10 @@ class ActionScaling:
         low, high, _ = action_bounds(config)
         lo, hi = tuple(map(float, low)), tuple(map(float, high))
         hover = config.params.hover_thrust_n
-        kind = kind or ("acceleration" if config.action_mode == "translational" else "linear")
+        kind = kind or ("acceleration" if config.action_mode is ActionMode.TRANSLATIONAL else "linear")
         if kind == "acceleration":
             return cls("acceleration", lo, hi, mass_kg=config.params.mass_kg, gravity_mps2=config.params.gravity_mps2)
-        if config.action_mode == "translational":
+        if config.action_mode is ActionMode.TRANSLATIONAL:
             tilt = math.sin(config.attitude_gains.max_tilt_rad)
             return cls("linear", lo, hi, (hover, 0.0, 0.0), (hover, tilt, tilt))
         return cls("linear", lo, hi, (hover, 0.0, 0.0, 0.0), (hover, 10.0, 10.0, 2.0))

@@ -64,12 +64,11 @@ from numba import njit
 from torch import nn
 
 from quad_formation_env.disturbances import white_noise_rms
-from quad_formation_env.dynamics import vertical_input
+from quad_formation_env.dynamics import SUBSYSTEMS, vertical_input
 
 M1, M2, DELTA1, DELTA2, KAPPA = 0.5, 1.3, 0.1, 0.1, 0.4
 """Sigmoid constants of eq. (21), paper section 4.1."""
 N_NEURONS, N_INPUTS = 6, 3
-SUBSYSTEMS = ("translational", "rotational")
 RATE_IDX = (1, 3, 5)
 OUTPUT_OFFSET = 60.0
 """Offset o of the output neurons in the anchored frame (normalized units)."""

@@ -133,7 +133,7 @@ class RNNPredictor:
     def predict(self, subsystem: str, x0: np.ndarray, u_seq: np.ndarray,
                 agents: np.ndarray | None = None) -> np.ndarray:
         """``(B, H, 6)`` RNN states at the end of each period (see the class docstring)."""
-        check_subsystem(subsystem)
+        subsystem = check_subsystem(subsystem)
         x0, u_seq = check_batch(x0, u_seq)
         if agents is None or not self.adapt:
             return rnn_rollout_np(self.base[subsystem], x0, u_seq)
@@ -141,29 +141,28 @@ class RNNPredictor:
         h = u_seq.shape[1]
         key = (subsystem, agents.tobytes())
         hit = self._cache.get(key)  # the DE asks 50 times per step with the same rows: skip the checks
-        if hit is not None:
-            w, n_groups, per = hit
-            out = rnn_rollout_np(w, x0.reshape(n_groups, per, 6), u_seq.reshape(n_groups, per, h, 3))
-            return out.reshape(len(x0), h, 6)
-        if agents.shape != (len(x0),):
-            raise ValueError(f"agents must have shape ({len(x0)},), got {agents.shape}")
-        if len(x0) == 0:
-            return np.zeros((0, h, 6))
-        if agents.min() < 0 or agents.max() >= self.n_agents:
-            raise ValueError(f"agent indices must be in [0, {self.n_agents}), got {agents.min()}..{agents.max()}")
-        starts = np.flatnonzero(np.r_[True, agents[1:] != agents[:-1]])
-        per = len(agents) // len(starts)
-        if per * len(starts) == len(agents) and np.all(np.diff(np.r_[starts, len(agents)]) == per):
+        if hit is None:
+            if agents.shape != (len(x0),):
+                raise ValueError(f"agents must have shape ({len(x0)},), got {agents.shape}")
+            if len(x0) == 0:
+                return np.zeros((0, h, 6))
+            if agents.min() < 0 or agents.max() >= self.n_agents:
+                raise ValueError(f"agent indices must be in [0, {self.n_agents}), got {agents.min()}..{agents.max()}")
+            starts = np.flatnonzero(np.r_[True, agents[1:] != agents[:-1]])
+            per = len(agents) // len(starts)
+            if not (per * len(starts) == len(agents) and np.all(np.diff(np.r_[starts, len(agents)]) == per)):
+                out = np.empty((len(x0), h, 6))  # irregular rows: one call per agent
+                for a in np.unique(agents):
+                    rows = agents == a
+                    out[rows] = rnn_rollout_np(self._single(subsystem, int(a)), x0[rows], u_seq[rows])
+                return out
             groups = agents[starts]
             cur = self.adapters[subsystem].weights
-            w = cur.with_w(cur.w1[groups], cur.w2[groups], trusted=True)
-            self._cache[key] = (w, len(groups), per)
-            return self.predict(subsystem, x0, u_seq, agents)
-        out = np.empty((len(x0), u_seq.shape[1], 6))  # irregular rows: one call per agent
-        for a in np.unique(agents):
-            rows = agents == a
-            out[rows] = rnn_rollout_np(self._single(subsystem, int(a)), x0[rows], u_seq[rows])
-        return out
+            hit = (cur.with_w(cur.w1[groups], cur.w2[groups], trusted=True), len(groups), per)
+            self._cache[key] = hit
+        w, n_groups, per = hit
+        out = rnn_rollout_np(w, x0.reshape(n_groups, per, 6), u_seq.reshape(n_groups, per, h, 3))
+        return out.reshape(len(x0), h, 6)
 
     def observe(self, subsystem: str, x_prev: np.ndarray, u_prev: np.ndarray, x_now: np.ndarray,
                 agents: np.ndarray) -> None:

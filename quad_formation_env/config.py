@@ -10,6 +10,7 @@ rejected with the list of valid ones.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 from dataclasses import dataclass, field
 
@@ -19,7 +20,20 @@ from .formation import FORMATIONS, Formation, paper_square, unreachable_at_start
 from .params import AttitudeGains, Disturbance, Limits, PlantEffects, QuadParams
 from .trajectories import Helix, Trajectory, make_trajectory
 
-ACTION_MODES = ("thrust_torque", "translational")
+class ActionMode(str, enum.Enum):
+    """What an agent commands: ``thrust_torque`` ``[U1..U4]`` or ``translational`` ``[U1, u_x, u_y]``
+    (with the built-in attitude loop). ``str``-valued: equal to, and printed / serialized as,
+    its plain name (JSON, ``--set action_mode=...``)."""
+
+    THRUST_TORQUE = "thrust_torque"
+    TRANSLATIONAL = "translational"
+
+    __str__ = str.__str__
+    __format__ = str.__format__
+    __repr__ = str.__repr__
+
+
+ACTION_MODES = tuple(ActionMode)
 
 _KINDS = {
     "float": ("a number", lambda v: isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)),
@@ -122,6 +136,7 @@ class PublicConfig:
                              f"({1 / self.control_hz:g} s at control_hz={self.control_hz:g}): 0 steps")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {self.action_mode!r}; valid: {list(ACTION_MODES)}")
+        object.__setattr__(self, "action_mode", ActionMode(self.action_mode))
         if self.preview_steps < 1:
             raise ValueError(f"preview_steps must be >= 1, got {self.preview_steps}")
         if not hasattr(self.trajectory, "evaluate"):

@@ -27,6 +27,7 @@ loop, MPC cost); the public functions are batched numpy front ends.
 
 from __future__ import annotations
 
+import enum
 import math
 
 import numpy as np
@@ -39,6 +40,28 @@ _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 TRANSLATIONAL_KIND = 0
 ROTATIONAL_KIND = 1
+
+
+class Subsystem(str, enum.Enum):
+    """The translational (x^zeta, ``[U1, u_x, u_y]``) and rotational (x^eta, ``[U2, U3, U4]``)
+    subsystems. ``str``-valued: a member equals, hashes, prints and serializes (JSON, CLI
+    choices, dict keys) as its plain name; ``kind`` is the int code compiled kernels take."""
+
+    TRANSLATIONAL = "translational"
+    ROTATIONAL = "rotational"
+
+    __str__ = str.__str__
+    __format__ = str.__format__
+    __repr__ = str.__repr__
+
+    @property
+    def kind(self) -> int:
+        """``TRANSLATIONAL_KIND`` or ``ROTATIONAL_KIND``."""
+        return TRANSLATIONAL_KIND if self is Subsystem.TRANSLATIONAL else ROTATIONAL_KIND
+
+
+SUBSYSTEMS = tuple(Subsystem)
+"""Both subsystems, translational first."""
 
 
 # ---------------------------------------------------------------- eq. (1): attitude <-> intermediate inputs

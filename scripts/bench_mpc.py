@@ -53,7 +53,7 @@ def _record_flight(env, policy, n_steps: int, seed: int):
     for _ in range(n_steps):
         observations.append({a: o.copy() for a, o in obs.items()})
         actions = policy.act(obs)
-        cost, low, high, _ = policy.last_problem[0]
+        cost, low, high, _ = policy.last_problem["translational"]
         problems.append((cost.subset([0]), low[:1].copy(), high[:1].copy()))
         obs, *_ = env.step(actions)
         if not env.agents:
@@ -143,7 +143,7 @@ def run(args) -> dict:
     # one generation's parts: the compiled cost on the 5 x 50 population, the rest of the DE
     policy.reset(seed=0)
     policy.act(observations[-1])
-    cost5, low5, high5, _ = policy.last_problem[0]
+    cost5, low5, high5, _ = policy.last_problem["translational"]
     pop = np.ascontiguousarray(np.random.default_rng(0).uniform(low5[:, None], high5[:, None], (5, 50, low5.shape[1])))
     cost5(pop)
     t_cost = []
@@ -156,14 +156,14 @@ def run(args) -> dict:
     t_de = []
     for r in range(3 * repeats):
         t0 = time.process_time()
-        de.minimize(cost5, low5, high5, np.random.default_rng(r), policy.solvers[0].de_config)
+        de.minimize(cost5, low5, high5, np.random.default_rng(r), policy.solvers["translational"].de_config)
         t_de.append(time.process_time() - t0)
-    n_calls = policy.solvers[0].de_config.generations + 1
+    n_calls = policy.solvers["translational"].de_config.generations + 1
     cost_us = 1e6 * statistics.median(t_cost)
     de_over_us = 1e6 * statistics.median(t_de) / n_calls - cost_us
 
     # our DE vs scipy's on one agent's translational problems, same budget and initial population
-    cfg = policy.solvers[0].de_config
+    cfg = policy.solvers["translational"].de_config
     ours_t, ours_cpu, ours_c, sp_t, sp_cpu, sp_c = [], [], [], [], [], []
     picks = np.linspace(0, len(problems) - 1, min(n_prob, len(problems))).round().astype(int)
     lo0, hi0 = problems[0][1][0], problems[0][2][0]

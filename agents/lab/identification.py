@@ -36,10 +36,10 @@ import numpy as np
 from agents.predictors import check_batch, check_subsystem
 from quad_formation_env import dynamics
 from quad_formation_env.disturbances import white_noise_rms
+from quad_formation_env.dynamics import SUBSYSTEMS
 from quad_formation_env.params import Disturbance, PlantEffects, QuadParams, pack
 
 PredictFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
-SUBSYSTEMS = ("translational", "rotational")
 OUTPUTS = (0, 2, 4)
 STEP_PERIODS = 3
 """Designed-input responses are compared at 1 .. STEP_PERIODS control periods."""

@@ -15,7 +15,6 @@ from agents.predictors import Predictor
 from agents.rnn import SUBSYSTEMS, AdaptConfig, DynamicalRNN
 from agents.rnn_mpc import RNNMPC, WEIGHTS_DIR, PaperRNNMPC, RNNPredictor, load_rnn_weights
 
-
 PLAIN_LAW = AdaptConfig(average_periods=1.0, dead_zone=0.0)
 """The discretized law without averaging or dead-zone: every transition moves the weights."""
 

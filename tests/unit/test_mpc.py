@@ -174,7 +174,7 @@ def test_compiled_cost_matches_reference(config, kind):
     pred_model = NominalPredictor(config)
     costs = {}
     for fused in (True, False):
-        sc = SubsystemCost(kind, ("translational", "rotational")[kind], pred_model, x0, lag, u_prev, ref, comp, nb_pos,
+        sc = SubsystemCost(("translational", "rotational")[kind], pred_model, x0, lag, u_prev, ref, comp, nb_pos,
                            coll, comm, w, xlim, ulim, dulim, np.arange(n_prob), fused)
         assert sc.fused == fused
         costs[fused] = (sc(pop), sc.last_penalty.copy())
@@ -274,7 +274,7 @@ def test_one_batched_de_call_per_subsystem_and_warm_start(config, monkeypatch):
     monkeypatch.setattr(mpc_mod.de, "minimize", spy)
     pol.act(obs)
     assert [c[0] for c in calls] == [(5, 6), (5, 6)]
-    plan_z = pol.warm_rows[0].copy()  # translational plans (eq. 35 warm start)
+    plan_z = pol.warm_rows["translational"].copy()  # translational plans (eq. 35 warm start)
     calls.clear()
     pol.act(obs)
     init = calls[0][1]

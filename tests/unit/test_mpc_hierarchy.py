@@ -56,14 +56,15 @@ def test_fast_hierarchy_schedules_both_loops(monkeypatch):
     cfg = env.public_config
     assert (cfg.action_mode, cfg.control_hz, cfg.preview_steps) == ("thrust_torque", 20.0, 15)
     pol = HierarchicalMPC(cfg, **SMALL)
-    assert pol.spp == 5 and pol.solvers[1].period_s == pytest.approx(0.05)
+    assert pol.spp == 5 and pol.solvers["rotational"].period_s == pytest.approx(0.05)
     calls = _spy(monkeypatch)
     u1, refs = [], []
     for _ in range(10):
         act = pol.act(obs)
         u1.append(act["quad_0"][0])
         plan = pol.plan_z[0].copy()
-        refs.append((pol.solvers[1].last_problem[0].ref[0, :, 0].copy(), pol._attitude_reference(plan[None])[0]))
+        rot = pol.solvers["rotational"]
+        refs.append((rot.last_problem[0].ref[0, :, 0].copy(), pol._attitude_reference(plan[None])[0]))
         obs, *_ = env.step(act)
     subs = [c[0] for c in calls]
     assert subs.count("translational") == 2 and subs.count("rotational") == 10
