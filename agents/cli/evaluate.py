@@ -108,6 +108,7 @@ def _add_generate_data(p: argparse.ArgumentParser) -> None:
                         f"{dd.open_loop_every}, plain 0)")
     p.add_argument("--open-loop-periods", type=positive_int, default=None, metavar="PERIODS",
                    help=f"length of an open-loop segment (default: {dd.open_loop_periods})")
+    add_executor_options(p)
     add_progress_option(p)
 
 
@@ -133,7 +134,10 @@ def _run_generate_data(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from e
     out = args.out or (PLAIN_DATA if args.preset == "plain" else DEFAULT_DATA)
-    arrays, meta = generate(cfg, seed=args.seed, progress=not args.quiet)
+    store = out.with_name(f"{out.with_suffix('').name}_episodes")  # each finished episode, for --resume
+    with executor_from_args(args) as executor:
+        arrays, meta = generate(cfg, seed=args.seed, progress=not args.quiet, executor=executor, store_dir=store,
+                                resume=args.resume, log=print)
     npz, js = save(arrays, meta, out)
     print(f"{meta['n_episodes']} episodes x {meta['steps_per_episode']} steps = {meta['total_s']:g} s of flight, "
           f"splits {meta['split_counts']}, {100 * meta['fraction_in_limits']:.1f} % of samples inside Table 2, "

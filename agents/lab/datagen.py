@@ -354,33 +354,84 @@ def one_step_rmse(states: np.ndarray, inputs: np.ndarray, params, dt_s: float, n
     return float(np.sqrt(np.mean((pred - states[:, 1:]) ** 2)))
 
 
-def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = False) -> tuple[dict, dict]:
-    """Fly the episodes; returns ``(arrays, metadata)`` (see the module docstring)."""
+def fly_episode(task: tuple[DataConfig, int, int]) -> dict[str, Any]:
+    """Episode ``e`` of the data set ``(config, seed, e)``: its arrays (``_fly``), ``psi`` and the
+    number of crashed attempts redrawn before it (``rejected``). Depends on nothing else, so the
+    episodes can run in any order, on any executor (``agents.lab.executors``)."""
+    cfg, seed, e = task
+    seq = np.random.SeedSequence(seed).spawn(cfg.n_episodes + 1)[e + 1]
+    for rejected, attempt_seq in enumerate(seq.spawn(cfg.max_attempts)):
+        rng = np.random.default_rng(attempt_seq)
+        start = rng.uniform(cfg.box_low_m, cfg.box_high_m)
+        steps = random_steps(rng, cfg.episode_s, cfg, start)
+        psi = float(rng.uniform(*cfg.yaw_range_rad))
+        env_cfg = _episode_config(cfg, steps, psi, start, cfg.noise_scales[e % len(cfg.noise_scales)])
+        run = _fly(env_cfg, cfg, int(rng.integers(2**31)), int(rng.integers(2**31)))
+        if run is not None:
+            return {**run, "psi": np.array(psi), "rejected": np.array(rejected)}
+    raise RuntimeError(f"episode {e} crashed in all {cfg.max_attempts} attempts; use gentler DataConfig "
+                       "settings (smaller max_step_m, gains='datagen')")
+
+
+def _episode_settings(cfg: DataConfig, seed: int, e: int) -> str:
+    return json.dumps({"data_config": jsonable(dataclasses.asdict(cfg)), "seed": int(seed), "episode": int(e),
+                       "format_version": FORMAT_VERSION}, sort_keys=True)
+
+
+def _stored(path: Path, settings: str) -> dict[str, Any] | None:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if str(data["settings"]) != settings:
+                return None
+            return {k: data[k] for k in data.files if k != "settings"}
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = False, executor: Any = None,
+             store_dir: str | Path | None = None, resume: bool = True,
+             log: Any = None) -> tuple[dict, dict]:
+    """Fly the episodes; returns ``(arrays, metadata)`` (see the module docstring).
+
+    ``executor`` (``agents.lab.executors``; default serial) flies the episodes (``fly_episode``),
+    with the same arrays whatever the executor. With ``store_dir`` each episode is written there
+    as it finishes (``episode_<e>_<key>.npz``, atomic) and, with ``resume``, episodes already
+    there with the same settings are read back; ``log`` gets one line about them."""
+    from .episodes import atomic_write
+    from .executors import SerialExecutor
+
     cfg = config or DataConfig()
     t0 = time.perf_counter()
-    root = np.random.SeedSequence(seed)
-    split_seq, *episode_seqs = root.spawn(cfg.n_episodes + 1)
-    episodes, psis, rejected = [], [], 0
+    split_seq = np.random.SeedSequence(seed).spawn(1)[0]
+    settings = [_episode_settings(cfg, seed, e) for e in range(cfg.n_episodes)]
+    store = Path(store_dir) if store_dir is not None else None
+    paths = [store / f"episode_{e:04d}_{hashlib.sha256(s.encode()).hexdigest()[:12]}.npz" if store else None
+             for e, s in enumerate(settings)]
+    episodes: list[Any] = [_stored(p, s) if store and resume else None for p, s in zip(paths, settings, strict=True)]
+    todo = [e for e, r in enumerate(episodes) if r is None]
+    if log is not None and store is not None and len(todo) < cfg.n_episodes:
+        log(f"resuming: {cfg.n_episodes - len(todo)} of {cfg.n_episodes} episodes read from {store}")
     bar = progress_bar(cfg.n_episodes, progress, "episodes", unit="ep")
-    env_cfg = None
-    for e, seq in enumerate(episode_seqs):
-        for attempt_seq in seq.spawn(cfg.max_attempts):
-            rng = np.random.default_rng(attempt_seq)
-            start = rng.uniform(cfg.box_low_m, cfg.box_high_m)
-            steps = random_steps(rng, cfg.episode_s, cfg, start)
-            psi = float(rng.uniform(*cfg.yaw_range_rad))
-            env_cfg = _episode_config(cfg, steps, psi, start, cfg.noise_scales[e % len(cfg.noise_scales)])
-            run = _fly(env_cfg, cfg, int(rng.integers(2**31)), int(rng.integers(2**31)))
-            if run is not None:
-                break
-            rejected += 1
-        else:
-            raise RuntimeError(f"episode {e} crashed in all {cfg.max_attempts} attempts; use gentler DataConfig "
-                               "settings (smaller max_step_m, gains='datagen')")
-        episodes.append(run)
-        psis.append(psi)
+    bar.update(cfg.n_episodes - len(todo))
+    ex = executor if executor is not None and len(todo) > 1 else SerialExecutor()
+    errors = []
+    for o in ex.imap(fly_episode, [(cfg, seed, e) for e in todo]):
+        e = todo[o.index]
         bar.update(1)
+        if o.error is not None:
+            errors.append(f"episode {e}: {o.error}")
+            continue
+        episodes[e] = o.value
+        if store is not None:
+            store.mkdir(parents=True, exist_ok=True)
+            atomic_write(paths[e], lambda p, v=o.value, s=settings[e]: np.savez(p, settings=np.array(s), **v))
     bar.close()
+    if errors:
+        raise RuntimeError(f"{len(errors)} of {cfg.n_episodes} episodes failed ({'; '.join(errors[:3])})"
+                           + ("; the others are stored: rerun to resume" if store is not None else ""))
+    psis = [float(r["psi"]) for r in episodes]
+    rejected = int(sum(int(r["rejected"]) for r in episodes))
+    env_cfg = _episode_config(cfg, RandomSteps((0.0,), ((0.0, 0.0, 0.0),)), 0.0, np.zeros(3), 1.0)  # shared fields
     states = np.stack([r["states"] for r in episodes])
     applied = np.stack([r["applied"] for r in episodes])
     att = states[..., ATTITUDE]

@@ -239,7 +239,7 @@ def fly(task: EpisodeTask):
         env.close()
 
 
-def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """``write(tmp)`` then rename ``tmp`` to ``path`` (same folder, so the rename is atomic)."""
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
@@ -285,12 +285,12 @@ class EpisodeStore:
         self.folder.mkdir(parents=True, exist_ok=True)
         js, npz = self.paths(task)
         if result.record is not None:
-            _atomic(npz, result.record.save_npz)
+            atomic_write(npz, result.record.save_npz)
         data = {"format": STORE_FORMAT, "settings": task.settings(), "seed": int(result.seed),
                 "completed": bool(result.completed), "steps": int(result.steps), "metrics": result.metrics,
                 "wall_s": float(result.wall_s),
                 "record_file": npz.name if result.record is not None else None}
-        _atomic(js, lambda p: p.write_text(json.dumps(data, indent=1, sort_keys=True)))
+        atomic_write(js, lambda p: p.write_text(json.dumps(data, indent=1, sort_keys=True)))
 
 
 def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None, store: EpisodeStore | None = None,
@@ -326,5 +326,5 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
     return out
 
 
-__all__ = ["EpisodeResult", "EpisodeTask", "EpisodeStore", "Failure", "PolicySpec", "build_config", "fly", "jsonable",
-           "is_timing", "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name"]
+__all__ = ["atomic_write", "EpisodeResult", "EpisodeTask", "EpisodeStore", "Failure", "PolicySpec", "build_config",
+           "fly", "jsonable", "is_timing", "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name"]

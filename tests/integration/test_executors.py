@@ -154,3 +154,24 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_summary(tmp_path):
                          capture_output=True, text=True, timeout=600)
     assert f"resuming: {done} of 8 episodes" in res.stdout
     assert _summary(killed) == _summary(full)
+
+
+def test_generate_data_is_the_same_on_workers_and_resumes(tmp_path):
+    from agents.lab.datagen import DataConfig, generate
+
+    cfg = DataConfig(n_episodes=4, episode_s=5.0)
+    serial, meta = generate(cfg, seed=3)
+    with ProcessExecutor(2) as ex:
+        pooled, meta2 = generate(cfg, seed=3, executor=ex, store_dir=tmp_path)
+    assert meta2["content_sha256"] == meta["content_sha256"]
+    assert meta2["rejected_episodes"] == meta["rejected_episodes"]
+    files = sorted(tmp_path.glob("episode_*.npz"))
+    assert len(files) == 4
+    files[1].unlink()  # as if the run had been killed before episode 1 finished
+    lines = []
+    again, meta3 = generate(cfg, seed=3, store_dir=tmp_path, log=lines.append)
+    assert lines == [f"resuming: 3 of 4 episodes read from {tmp_path}"]
+    assert meta3["content_sha256"] == meta["content_sha256"]
+    other, meta4 = generate(DataConfig(n_episodes=4, episode_s=5.0, max_step_m=3.0), seed=3, store_dir=tmp_path)
+    assert meta4["content_sha256"] != meta["content_sha256"]  # other settings: nothing reused
+    assert len(list(tmp_path.glob("episode_*.npz"))) == 8
