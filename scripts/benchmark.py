@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-SECTIONS = {"env": "bench_env", "mpc": "bench_mpc", "vector": "bench_vector"}
+SECTIONS = {"env": "bench_env", "mpc": "bench_mpc", "vector": "bench_vector", "scale": "bench_scale"}
 """Section name -> module in scripts/."""
 
 HERE = Path(__file__).resolve().parent

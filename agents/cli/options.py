@@ -182,13 +182,13 @@ def add_executor_options(p: argparse.ArgumentParser) -> None:
 
 
 def executor_from_args(args: argparse.Namespace):
-    """The executor the ``add_executor_options`` ask for; a missing Ray is a ``UsageError`` naming the extra."""
+    """The executor the ``add_executor_options`` ask for; a missing Ray is a ``LoadError`` naming the extra."""
     from agents.lab.executors import MissingExtraError, make_executor
 
     try:
         return make_executor(args.workers, ray=args.ray, ray_address=args.ray_address)
     except MissingExtraError as e:
-        raise UsageError(str(e)) from None
+        raise LoadError(str(e)) from None
 
 
 def add_progress_option(p: argparse.ArgumentParser) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .options import Subcommand, UsageError
+from .options import LoadError, Subcommand, UsageError
 
 
 def _add_train_rl(p: argparse.ArgumentParser) -> None:
@@ -64,7 +64,7 @@ def _run_train_rl(args: argparse.Namespace) -> int:
             from agents.lab.rl_training import train_from_args
         train_from_args(args, command=shlex.join(["quad-formation", *argv]))
     except MissingExtraError as e:
-        raise UsageError(str(e)) from None
+        raise LoadError(str(e)) from None
     except ValueError as e:
         raise UsageError(str(e)) from e
     return 0

@@ -63,7 +63,22 @@ def test_process_pool_is_bit_identical_to_serial(serial_results, workers):
             _same(serial_results[p], evaluate(p, seeds=[0, 1, 2], overrides=o, executor=ex))
 
 
-def test_ray_is_bit_identical_to_serial(serial_results):
+def _cli_study_is_the_same(tmp_path, extra):
+    """``quad-formation sweep`` with ``extra`` executor options writes the serial run's results."""
+    from agents import cli
+
+    argv = ["sweep", "--policies", "pid,ppo", "--scales", "0,1", "--seeds", "0,1", "--duration", "2", "--quiet",
+            "--no-plots"]
+    runs = {}
+    for name, opts in (("serial", ["--workers", "1"]), ("other", extra)):
+        assert cli.main([*argv, *opts, "--out", str(tmp_path / name)]) == 0
+        data = json.loads((tmp_path / name / "sweep.json").read_text())
+        runs[name] = {lab: {p: [{k: v for k, v in e["metrics"].items() if not is_timing(k)} for e in r["episodes"]]
+                            for p, r in d.items()} for lab, d in data["results"].items()}
+    assert runs["other"] == runs["serial"] and len(runs["serial"]) == 2
+
+
+def test_ray_is_bit_identical_to_serial(serial_results, tmp_path):
     ray = pytest.importorskip("ray")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray workers cannot import tests/
     with make_executor(workers=2, ray=True) as ex:
@@ -72,14 +87,23 @@ def test_ray_is_bit_identical_to_serial(serial_results):
             _same(serial_results[p], evaluate(p, seeds=[0, 1, 2], overrides=o, executor=ex))
         outs = sorted(ex.imap(_always_dies, [0, 1, 2, 3, 4]), key=lambda o: o.index)
         assert [o.error for o in outs][:2] == [None, None]
+        _cli_study_is_the_same(tmp_path, ["--ray", "--workers", "2"])  # uses the Ray instance started above
         assert [o.value for o in outs if o.error is None] == [0, 1, 4]
         assert "died" in outs[2].error and outs[2].attempts == 2 and outs[3].error == "ValueError: bad task"
 
 
-def test_missing_ray_names_the_extra(monkeypatch):
+def test_missing_ray_names_the_extra(monkeypatch, tmp_path, capsys):
+    from agents import cli
+
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(MissingExtraError, match=r"quad-formation\[ray\]"):
         make_executor(ray=True)
+    assert cli.main(["evaluate", "--ray", "--duration", "1", "--seeds", "0", "--out", str(tmp_path / "e")]) == 1
+    assert "pip install 'quad-formation[ray]'" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "ray.rllib", None)
+    assert cli.main(["train-rl", "--backend", "rllib", "--out", str(tmp_path / "r")]) == 1
+    assert "pip install 'quad-formation[rllib]'" in capsys.readouterr().err
+    assert not (tmp_path / "e" / "episodes").exists()
 
 
 def test_a_dying_worker_is_retried_once_then_reported(tmp_path):
