@@ -60,6 +60,9 @@ CLI_CASES = [
     (["generate-data", "--hold", "9", "5"], "MIN <= MAX"),
     (["train-rl", "--algorithm", "dqn"], "invalid choice"),
     (["train-rnn", "--max-time", "0"], "must be > 0"),
+    (["evaluate", "--workers", "0"], "--workers: must be > 0"),
+    (["compare", "--resume", "--out", EXISTING_FILE], "is an existing file, not a folder"),
+    (["train-rl", "--backend", "nope"], "invalid choice"),
     (["no-such-command"], "invalid choice"),
     ([], "required"),
 ]
@@ -116,6 +119,7 @@ def test_missing_extra_names_the_pip_install(workdir, capsys, monkeypatch):
     (["-m", "quad_formation_env", "layout", "--scenario", "mars"], "invalid choice"),
 ])
 def test_real_entry_points_one_line_no_traceback(argv, expect, tmp_path):
+    """The console entry points themselves (``python -m agents`` is ``quad-formation``)."""
     proc = subprocess.run([sys.executable, *argv], capture_output=True, text=True, timeout=120, cwd=tmp_path,
                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2, proc.stderr
@@ -157,3 +161,9 @@ def test_api_bad_actions_one_line():
         with pytest.raises(exc, match=expect) as info:
             env.step(actions)
         assert "\n" not in str(info.value)
+
+
+def test_python_m_agents_is_the_console_script(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "agents", "--help"], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0 and "compare" in proc.stdout and "train-rnn" in proc.stdout
