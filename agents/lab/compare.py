@@ -126,12 +126,12 @@ class Study:
 
 def probe(policy: str, scenario: str, overrides: dict[str, Any]) -> str | None:
     """``None`` if ``policy`` can be built for the scenario, else why not (one line)."""
-    from .evaluation import build_config, resolve_policy
+    from .episodes import build_config, build_policy, resolve_policy
 
     try:
         _, factory, env_overrides = resolve_policy(policy)
         config = build_config(scenario, overrides, dict(env_overrides()))
-        factory(config.public())
+        build_policy(factory, config, {})
     except Exception as e:  # noqa: BLE001 -- any failure to build (missing module, weights, size) means skip
         return _reason(e)
     return None

@@ -73,6 +73,9 @@ class EpisodeResult:
 
 def resolve_policy(policy: PolicySpec) -> tuple[str, Callable[..., Policy], Callable[..., dict]]:
     """``(display name, factory(config, **kw), env_overrides(**kw))`` for a policy spec."""
+    if isinstance(policy, str) and policy in _harness_policies():
+        cls = _harness_policies()[policy]
+        return policy, cls, cls.env_overrides
     if isinstance(policy, str):
         cls = policy_class(policy)  # ValueError listing the valid names
         return policy, cls, cls.env_overrides
@@ -81,6 +84,21 @@ def resolve_policy(policy: PolicySpec) -> tuple[str, Callable[..., Policy], Call
         overrides = getattr(policy, "env_overrides", None) or (lambda **_: {})
         return str(name), policy, overrides
     raise ValueError(f"policy must be a name from {sorted(POLICIES)}, a policy class or a factory, got {policy!r}")
+
+
+def _harness_policies() -> dict[str, type]:
+    """Reference rows only the harness builds (``agents.lab.oracle``): they receive the plant."""
+    from .oracle import HARNESS_POLICIES
+
+    return HARNESS_POLICIES
+
+
+def build_policy(factory: Callable[..., Policy], config, kwargs: dict[str, Any]) -> Policy:
+    """``factory(config.public(), **kwargs)``; a harness-only reference (``harness_plant``, e.g. the oracle
+    MPC) also gets the full ``EnvConfig`` as ``plant``: no shipped policy ever sees the plant effects."""
+    if getattr(factory, "harness_plant", False):
+        kwargs = {**kwargs, "plant": config}
+    return factory(config.public(), **kwargs)
 
 
 def build_config(scenario: str, overrides: dict[str, Any] | None, policy_overrides: dict[str, Any]):
@@ -233,7 +251,7 @@ def fly(task: EpisodeTask):
     grid_hz = task.grid_hz or make_config(task.scenario, **dict(task.overrides)).control_hz
     env = QuadFormationParallelEnv(config=config)
     try:
-        policy = factory(env.public_config, **kwargs)
+        policy = build_policy(factory, config, kwargs)
         return run_episode(env, policy, task.seed, record=task.record, grid_hz=grid_hz)
     finally:
         env.close()

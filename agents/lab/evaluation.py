@@ -51,6 +51,7 @@ from .episodes import (  # one episode: defined there, used and re-exported here
     EpisodeResult,
     PolicySpec,
     build_config,
+    build_policy,
     jsonable,
     progress_bar,
     resolve_policy,
@@ -190,8 +191,9 @@ def evaluate(
     else:  # a factory: in this process, one fresh policy per seed as for the tasks
         outcomes = []
         for seed in seeds:
-            env = QuadFormationParallelEnv(config=build_config(scenario, overrides, policy_overrides))
-            outcomes.append(run_episode(env, factory(env.public_config, **kwargs), seed, record=record,
+            config = build_config(scenario, overrides, policy_overrides)
+            env = QuadFormationParallelEnv(config=config)
+            outcomes.append(run_episode(env, build_policy(factory, config, kwargs), seed, record=record,
                                         grid_hz=grid_hz))
             env.close()
     episodes = [o for o in outcomes if not isinstance(o, Failure)]

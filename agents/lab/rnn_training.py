@@ -1,43 +1,43 @@
-"""Offline training of the subsystem predictors (paper section 7.1), evaluation, data and weights I/O.
+"""Offline training of the subsystem predictors (paper section 7.1) by prediction error (issue 12).
 
-``train_rnn`` fits a ``DynamicalRNN`` (and ``train_fnn`` the ``FNNPredictor``
-baseline of Fig. 9, with the same procedure) to logged sequences by
-backpropagation through multi-step rollouts:
+``train_rnn`` fits a ``DynamicalRNN`` (and ``train_fnn`` the ``FNNPredictor`` baseline of
+Fig. 9, with the same procedure) to logged sequences:
 
-1. Scaling stats from the training episodes (``compute_scaling``).
-2. RNN only: a least-squares start. Eq. (19) is linear in ``W1`` and ``W2`` for
-   fixed ``A, B``; the derivative of every logged transition is estimated by the
-   midpoint difference ``(x(k+1) - x(k)) / T`` at ``(x(k) + x(k+1)) / 2`` (exact
-   for the double integrator, consistent with the midpoint integrator), and each
-   neuron's row is solved by ``lstsq``.
-3. Adam on rollouts over windows of ``curriculum`` lengths (default 3, 5, 10, 20
-   control steps; ``H_p = 3`` first), minibatches, gradient-norm clipping. The
-   loss is the mean squared error of the states in the model's normalized units
-   (positions relative to the window start). After each epoch the validation loss
-   (windows of ``val_window`` steps, default ``H_p = 3``) is computed; a stage
-   ends after ``patience`` epochs without improvement, the run ends after the
-   last stage or ``max_time_s``; the best validation weights are returned.
+1. Scaling stats from the training episodes (``rnn_data.compute_scaling``).
+2. RNN only: a least-squares start. Eq. (19) is linear in ``W1`` and ``W2`` for fixed ``A, B``;
+   the derivative of every logged transition is estimated by the midpoint difference
+   ``(x(k+1) - x(k)) / T`` at ``(x(k) + x(k+1)) / 2`` (exact for the double integrator,
+   consistent with the midpoint integrator), and each neuron's row is solved with the
+   regressors at ``x(k)`` as instruments.
+3. Adam on the **one-step prediction error** (``curriculum=(1,)``): the input of period ``k`` is
+   set before that period's noise, so this loss is unbiased on closed-loop data. Longer windows
+   of closed-loop PID logs are not (the logged inputs react to the noise; the first release's
+   3/5/10/20-step fit had 0.41x the plant's rotational gain and beat a model with the true
+   parameters on paper). A multi-step term on the data set's **open-loop segments** (whose inputs
+   do not react to the noise inside them) is available (``open_loop_weight``); measured on the
+   validation split of ``data/pid_dithered.npz`` it does not help (3-step open-loop RMSE
+   x, y, z 0.359 / 0.350 / 0.420 m without, 0.364 / 0.344 / 0.407 m with weight 1, within the
+   ~10 % sampling error of 47 segments; the rotational fit is unchanged), so it is off.
+   Minibatches, gradient-norm clipping, early stopping on the validation loss after
+   ``patience`` epochs; the best validation weights are returned (on the shipped data the
+   instrumental least-squares start already sits at the oracle's one-step error and Adam does
+   not improve on it).
 
 Randomness only through a local ``torch.Generator`` seeded with ``seed`` (init
 and shuffling); torch's global RNG is neither seeded nor consumed.
 
-Data: ``states (E, T+1, 6)`` and ``inputs (E, T, 3)`` at the control period,
-``split (E,)`` of ``"train" / "val" / "test"``; ``load_sequences`` reads them from
-the data generator's ``.npz``. Weights: ``save_weights`` / ``load_weights``
-(safetensors + JSON, never pickle; ``agents.weights_io``, re-exported here).
+Data helpers live in ``agents.lab.rnn_data`` (re-exported here). Weights: ``save_weights`` /
+``load_weights`` (safetensors + JSON, never pickle; ``agents.weights_io``, re-exported here).
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
 import math
 import time
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -49,7 +49,6 @@ from agents.rnn import (
     KAPPA,
     M1,
     M2,
-    POSITION_TIME_S,
     RATE_IDX,
     SUBSYSTEMS,
     W1_UNIT,
@@ -57,16 +56,25 @@ from agents.rnn import (
     XI_MASK,
     DynamicalRNN,
     FNNPredictor,
-    _SequenceModel,
+    SequenceModel,
     input_map_np,
 )
 from agents.weights_io import load_weights, save_weights  # noqa: F401  (the training API saves and loads)
 
-SPLITS = ("train", "val", "test")
-H_P = 3
-"""The MPC's prediction horizon (Table 3): the reported multi-step RMSE is H_P steps ahead."""
-PredictFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""``predict(x0 (N, 6), u_seq (N, H, 3)) -> (N, H, 6)``, physical units."""
+from .rnn_data import (  # noqa: F401  (re-exported: the training API reads data too)
+    H_P,
+    SPLITS,
+    PredictFn,
+    check_sequences,
+    compute_scaling,
+    data_sha256,
+    load_episode_info,
+    load_sequences,
+    nominal_predictor,
+    open_loop_windows,
+    prediction_rmse,
+    windows,
+)
 
 
 @dataclass(frozen=True)
@@ -174,87 +182,6 @@ class TrainReport:
         return dataclasses.asdict(self)
 
 
-# ---------------------------------------------------------------- data
-
-
-def _check_sequences(states: np.ndarray, inputs: np.ndarray, split: np.ndarray | None = None):
-    states = np.asarray(states, dtype=np.float64)
-    inputs = np.asarray(inputs, dtype=np.float64)
-    if states.ndim != 3 or states.shape[-1] != 6 or inputs.shape != (states.shape[0], states.shape[1] - 1, 3):
-        raise ValueError(f"need states (E, T+1, 6) and inputs (E, T, 3), got {states.shape} and {inputs.shape}")
-    if not (np.all(np.isfinite(states)) and np.all(np.isfinite(inputs))):
-        raise ValueError("states and inputs must be finite")
-    if split is None:
-        return states, inputs
-    split = np.asarray(split).astype(str)
-    if split.shape != (states.shape[0],):
-        raise ValueError(f"need split ({states.shape[0]},), got {split.shape}")
-    bad = sorted(set(split.tolist()) - set(SPLITS))
-    if bad:
-        raise ValueError(f"split values must be in {SPLITS}, got {bad}")
-    return states, inputs, split
-
-
-def load_sequences(path: str | Path, subsystem: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(states (E, T+1, 6), inputs (E, T, 3), split (E,) str)`` of one subsystem from the generator's ``.npz``.
-
-    Expects arrays ``{subsystem}_states``, ``{subsystem}_inputs`` and ``split``;
-    loads without pickle and raises ``ValueError`` naming what is missing or wrong.
-    """
-    if subsystem not in SUBSYSTEMS:
-        raise ValueError(f"subsystem must be one of {SUBSYSTEMS}, got {subsystem!r}")
-    keys = (f"{subsystem}_states", f"{subsystem}_inputs", "split")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in keys if k not in data.files]
-            if missing:
-                raise ValueError(f"{path}: missing arrays {missing}; found {sorted(data.files)}")
-            arrays = [data[k] for k in keys]
-    except (OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: cannot read .npz ({exc})") from exc
-    return _check_sequences(*arrays)
-
-
-def load_episode_info(path: str | Path, n_episodes: int, n_steps: int) -> dict[str, np.ndarray]:
-    """``{"open_loop": (E, T) bool, "noise_scale": (E,)}`` of a data set; older sets without them give no
-    open-loop segments and the paper's noise intensity (scale 1)."""
-    with np.load(path, allow_pickle=False) as data:
-        ol = data["open_loop"] if "open_loop" in data.files else np.zeros((n_episodes, n_steps), bool)
-        ns = data["noise_scale"] if "noise_scale" in data.files else np.ones(n_episodes)
-    if ol.shape != (n_episodes, n_steps) or ns.shape != (n_episodes,):
-        raise ValueError(f"{path}: open_loop {ol.shape} / noise_scale {ns.shape} do not match "
-                         f"{(n_episodes, n_steps)} episodes x steps")
-    return {"open_loop": ol.astype(bool), "noise_scale": ns.astype(np.float64)}
-
-
-def data_sha256(states: np.ndarray, inputs: np.ndarray, split: np.ndarray | None = None) -> str:
-    """SHA-256 over shapes and float64 bytes of the arrays (and the split labels)."""
-    h = hashlib.sha256()
-    for a in (states, inputs):
-        a = np.ascontiguousarray(a, dtype=np.float64)
-        h.update(repr(a.shape).encode())
-        h.update(a.tobytes())
-    if split is not None:
-        h.update("\n".join(np.asarray(split).astype(str).tolist()).encode())
-    return h.hexdigest()
-
-
-def compute_scaling(states: np.ndarray, inputs: np.ndarray, subsystem: str,
-                    velocity_floor: float = 1e-2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(x_scale (6,), v_scale (3,), v_mean (3,))`` from training data (see ``agents.rnn``).
-
-    Velocity scale: RMS per axis (floored); position scale: velocity scale * 1 s;
-    inputs ``v`` (after the input map): mean and standard deviation per channel,
-    a channel that hardly varies floored at 1e-3 of the largest deviation.
-    """
-    vel = np.sqrt(np.mean(np.asarray(states)[..., RATE_IDX] ** 2, axis=(0, 1)))
-    vel = np.maximum(vel, velocity_floor)
-    x_scale = np.repeat(vel, 2) * np.tile([POSITION_TIME_S, 1.0], 3)
-    v = input_map_np(subsystem, inputs).reshape(-1, 3)
-    v_mean, v_std = v.mean(axis=0), v.std(axis=0)
-    return x_scale, np.maximum(v_std, 1e-3 * v_std.max() + 1e-12), v_mean
-
-
 def _split_data(states, inputs, split, cfg: RNNTrainConfig, open_loop=None) -> dict[str, tuple[np.ndarray, ...]]:
     """``{split: (states, inputs, open_loop)}``; without ``"val"`` episodes the training tails validate."""
     ol = np.zeros(inputs.shape[:2], bool) if open_loop is None else np.asarray(open_loop, dtype=bool)
@@ -268,57 +195,6 @@ def _split_data(states, inputs, split, cfg: RNNTrainConfig, open_loop=None) -> d
         cut = int(round(u.shape[1] * (1 - cfg.val_fraction)))
         parts["train"], parts["val"] = (s[:, : cut + 1], u[:, :cut], o[:, :cut]), (s[:, cut:], u[:, cut:], o[:, cut:])
     return parts
-
-
-def _windows(states: np.ndarray, inputs: np.ndarray, length: int):
-    """All windows of ``length`` steps: ``x0 (N, 6), u (N, L, 3), y (N, L, 6)`` as float64 tensors."""
-    n_steps = inputs.shape[1]
-    if n_steps < length:
-        raise ValueError(f"episodes of {n_steps} steps are shorter than the window of {length} steps")
-    idx = np.arange(n_steps - length + 1)[:, None] + np.arange(length + 1)[None, :]
-    s = states[:, idx].reshape(-1, length + 1, 6)
-    u = inputs[:, idx[:, :-1]].reshape(-1, length, 3)
-    as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a))  # noqa: E731
-    return as_t(s[:, 0]), as_t(u), as_t(s[:, 1:])
-
-
-def open_loop_windows(states: np.ndarray, inputs: np.ndarray, open_loop: np.ndarray, length: int):
-    """Windows ``x0 (N, 6), u (N, L, 3), y (N, L, 6)`` (tensors) that start where an open-loop segment starts
-    (``open_loop (E, T)`` True inside segments) and stay inside it for ``length`` periods."""
-    mask = np.asarray(open_loop, dtype=bool)
-    if mask.shape != inputs.shape[:2]:
-        raise ValueError(f"open_loop must have shape {inputs.shape[:2]}, got {mask.shape}")
-    n = max(inputs.shape[1] - length + 1, 0)
-    start = mask[:, :n] & ~np.concatenate([np.zeros((len(mask), 1), bool), mask[:, : n - 1]], axis=1)
-    inside = np.all(np.stack([mask[:, j : j + n] for j in range(length)]), axis=0)
-    e, k = np.nonzero(start & inside)
-    idx = k[:, None] + np.arange(length + 1)[None, :]
-    s = states[e[:, None], idx]
-    u = inputs[e[:, None], idx[:, :-1]]
-    as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a, dtype=np.float64))  # noqa: E731
-    return as_t(s[:, 0]), as_t(u), as_t(s[:, 1:])
-
-
-def prediction_rmse(predict: PredictFn, states: np.ndarray, inputs: np.ndarray, horizon: int = 3) -> np.ndarray:
-    """RMSE ``(horizon, 6)`` [physical units] of ``predict`` over every window of ``horizon`` steps.
-
-    Row ``j`` is the error ``j + 1`` steps ahead; works for any predictor, e.g.
-    ``model.predict_np``, ``partial(rnn_rollout_np, weights)`` or ``nominal_predictor``.
-    """
-    states, inputs = _check_sequences(states, inputs)
-    x0, u, y = (t.numpy() for t in _windows(states, inputs, horizon))
-    err = np.asarray(predict(x0, u)) - y
-    return np.sqrt(np.mean(err**2, axis=0))
-
-
-def nominal_predictor(subsystem: str, params=None, dt_s: float = 0.25, n_substeps: int = 25) -> PredictFn:
-    """The nominal physics model (``dynamics``) as a ``PredictFn``: the conventional-MPC model of Fig. 9."""
-    from quad_formation_env import dynamics
-    from quad_formation_env.params import QuadParams
-
-    params = QuadParams() if params is None else params
-    roll = dynamics.translational_rollout if subsystem == "translational" else dynamics.rotational_rollout
-    return lambda x0, u: roll(x0, u, params, dt_s, n_substeps)
 
 
 # ---------------------------------------------------------------- training
@@ -365,18 +241,18 @@ def _lstsq_init(model: DynamicalRNN, states: np.ndarray, inputs: np.ndarray, rid
         model.w2_raw.copy_(torch.as_tensor(w2_raw))
 
 
-def _loss(model: _SequenceModel, x0, u, y) -> torch.Tensor:
+def _loss(model: SequenceModel, x0, u, y) -> torch.Tensor:
     return (((model(x0, u) - y) / model.x_scale) ** 2).mean()
 
 
-def _rmse_dict(model: _SequenceModel, states, inputs, horizon: int) -> dict[str, list[float]]:
+def _rmse_dict(model: SequenceModel, states, inputs, horizon: int) -> dict[str, list[float]]:
     if len(states) == 0 or inputs.shape[1] < horizon:
         return {}
     r = prediction_rmse(model.predict_np, states, inputs, horizon)
     return {"h1": r[0].tolist(), f"h{horizon}": r[-1].tolist()}
 
 
-def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed: int,
+def _fit(model: SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed: int,
          progress: Callable[[dict[str, Any]], None] | None, architecture: str, open_loop=None) -> TrainReport:
     t_start = time.perf_counter()
     gen = torch.Generator().manual_seed(int(seed))
@@ -387,7 +263,7 @@ def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed
                          f"{max(cfg.curriculum)}; shorten RNNTrainConfig.curriculum")
     if isinstance(model, DynamicalRNN) and cfg.lstsq_init:
         _lstsq_init(model, s_tr, u_tr)
-    val = _windows(s_va, u_va, min(cfg.validation_window, u_va.shape[1]))
+    val = windows(s_va, u_va, min(cfg.validation_window, u_va.shape[1]))
     w_open = cfg.open_loop_weight
     open_tr = open_loop_windows(s_tr, u_tr, o_tr, cfg.open_loop_window)
     open_va = open_loop_windows(s_va, u_va, o_va, cfg.open_loop_window)
@@ -412,7 +288,7 @@ def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed
     for stage, length in enumerate(cfg.curriculum):
         for group in opt.param_groups:
             group["lr"] = cfg.learning_rate * cfg.lr_decay_per_stage**stage
-        x0, u, y = _windows(s_tr, u_tr, length)
+        x0, u, y = windows(s_tr, u_tr, length)
         since_best = 0
         for epoch in range(cfg.max_epochs_per_stage):
             order = torch.randperm(len(x0), generator=gen)[: cfg.max_windows_per_epoch]
@@ -466,7 +342,7 @@ def _fit(model: _SequenceModel, states, inputs, split, cfg: RNNTrainConfig, seed
 def _setup(states, inputs, split, config: RNNTrainConfig | None, seed: int):
     """Checked data, config, scaling stats of the training episodes and the init generator."""
     cfg = config or RNNTrainConfig()
-    states, inputs, split = _check_sequences(states, inputs, split)
+    states, inputs, split = check_sequences(states, inputs, split)
     train = split == "train"
     if not train.any():
         raise ValueError('no "train" episodes in the split')

@@ -1,0 +1,81 @@
+"""The oracle reference MPC (issue 12): the conventional MPC with the true plant model. Harness only.
+
+``OracleMPC`` is ``agents.mpc.ConventionalMPC`` (same hierarchy, cost, DE, feedback compensation)
+whose predictor is ``identification.OraclePredictor``: the physics with the **true** plant
+parameters of the episode's ``EnvConfig`` (mass and inertia scales, translational and rotational
+drag) and the **mean** wind, no gust and no noise. No learned model of the plant can do better in
+this model class, so its IAE bounds what RNN-DE-MPC can gain over the nominal model: the "gap"
+of issue 12 is ``IAE(mpc) - IAE(oracle_mpc)``.
+
+It is never a shipped policy (not in ``agents.base.POLICIES``): a controller never sees the plant
+effects. The harness (``agents.lab.evaluation.evaluate``) builds it with the env's full
+configuration because the class says ``harness_plant = True``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from agents.mpc import ConventionalMPC, MPCConfig
+from agents.mpc_settings import hierarchy_config
+from quad_formation_env.config import EnvConfig, PublicConfig
+
+from .identification import OraclePredictor
+
+
+class OracleMPC(ConventionalMPC):
+    """Conventional MPC with the true plant parameters and mean wind (reference row, harness only).
+
+    Args:
+        config: the env's ``public_config``.
+        plant: the env's full ``EnvConfig`` (its ``params`` and ``effects``), given by the harness.
+        mpc_config, hierarchy, overrides: as ``ConventionalMPC``.
+    """
+
+    name = "oracle_mpc"
+    harness_plant = True
+    """``agents.lab.evaluation.evaluate`` passes ``plant=<EnvConfig>`` to classes that say so."""
+
+    def __init__(self, config: PublicConfig, plant: EnvConfig | None = None, mpc_config: MPCConfig | None = None,
+                 hierarchy: str | None = None, **overrides: Any) -> None:
+        if not isinstance(plant, EnvConfig):
+            raise ValueError("OracleMPC needs the env's EnvConfig as plant= (it is a harness-only reference; "
+                             "evaluate('oracle_mpc', ...) passes it)")
+        if hierarchy is None and mpc_config is None:
+            hierarchy = self.default_hierarchy
+        if hierarchy is not None:
+            settings = hierarchy_config(hierarchy, mpc_config, **overrides)
+        else:
+            settings = dataclasses.replace(mpc_config or MPCConfig(), **overrides)
+        sub = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
+        predictor = _MultiRateOracle(plant, sub, settings.n_substeps)
+        super().__init__(config, settings, predictor)
+
+
+class _MultiRateOracle:
+    """``OraclePredictor`` per subsystem at its own MPC period (the hierarchy's rates)."""
+
+    name = "oracle"
+
+    def __init__(self, plant: EnvConfig, periods: dict[str, float], n_substeps: int) -> None:
+        self.periods = dict(periods)
+        self._by = {s: OraclePredictor(plant.params, plant.effects, dt, n_substeps) for s, dt in periods.items()}
+
+    def predict(self, subsystem, x0, u_seq, agents=None):
+        return self._by[subsystem].predict(subsystem, x0, u_seq, agents)
+
+    def reset(self) -> None:
+        """Nothing to reset."""
+
+    def observe(self, subsystem, x_prev, u_prev, x_now, agents) -> None:
+        """Ignored: the oracle does not learn."""
+
+    def update(self) -> None:
+        """No-op."""
+
+
+HARNESS_POLICIES = {"oracle_mpc": OracleMPC}
+"""Reference rows only the harness can build (they need the plant): name -> class."""
+
+__all__ = ["OracleMPC", "HARNESS_POLICIES"]
