@@ -30,10 +30,8 @@ once on the control grid ``t_k = k / control_hz``, ``k = 0 .. n_steps + preview_
 The reference velocity and acceleration of every agent are the trajectory's
 (followers fly parallel to the leader's path).
 
-Threads: ``num_threads`` (constructor), else the environment variable
-``QUAD_FORMATION_THREADS``, else all of numba's threads (``NUMBA_NUM_THREADS``).
-Batches of fewer than ``PARALLEL_MIN_QUADS`` quads run on the calling thread.
-Results do not depend on the thread count (tested).
+Threads: ``num_threads`` or ``$QUAD_FORMATION_THREADS`` (``threads``); batches of fewer
+than ``PARALLEL_MIN_QUADS`` quads run on the calling thread; results never depend on it.
 
 Note for developers: numba's on-disk cache keys a kernel on its own module's source
 only, so after editing a compiled function these kernels call (``rewards``,
@@ -44,7 +42,6 @@ before every test run.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -53,6 +50,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import rewards
+from .actions import action_bounds, from_normalized, hover_action  # noqa: F401 (re-exported)
 from .attitude import AttitudeGains, closed_loop_quad_nb
 from .config import EnvConfig, RewardWeights
 from .disturbances import episode_key, initial_gust_nb, realize_nb, spec
@@ -60,59 +58,11 @@ from .dynamics import zoh_quad_nb
 from .formation import attitude_reference
 from .observations import OBS_BOUND, OBS_ORDER, ObservationLayout, write_obs_nb
 from .params import Disturbance, Limits, PlantEffects, QuadParams, pack
-from .state import INPUT_DIM, INPUT_NAMES, STATE_DIM, Y, Z
+from .state import INPUT_DIM, STATE_DIM, Y, Z
+from .threads import PARALLEL_LOCK, PARALLEL_MIN_QUADS, THREADS_ENV, entry_point, resolve_threads  # noqa: F401
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
-TRANSLATIONAL_NAMES = ("U1", "u_x", "u_y")
-PARALLEL_MIN_QUADS = 64
-"""Batches with fewer quads than this step on one thread (starting threads costs more)."""
-THREADS_ENV = "QUAD_FORMATION_THREADS"
-
-
-def action_bounds(config) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-    """(low (A,), high (A,), component names) of the per-agent action box in physical units."""
-    lim = config.limits
-    if config.action_mode == "thrust_torque":
-        return lim.u_low.astype(np.float64), lim.u_high.astype(np.float64), INPUT_NAMES
-    low = np.array([lim.u1_n[0], -1.0, -1.0])
-    high = np.array([lim.u1_n[1], 1.0, 1.0])
-    return low, high, TRANSLATIONAL_NAMES
-
-
-def from_normalized(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """Normalized actions ``(..., A)`` in [-1, 1] -> physical ``mid + half * clip(a, -1, 1)``
-    (``mid, half`` of the box ``[low, high]``), float64. Non-finite entries pass through
-    unchanged, so the core's finiteness check names them instead of the clip hiding an inf."""
-    a = np.asarray(a, dtype=np.float64)
-    phys = (high + low) / 2 + (high - low) / 2 * np.clip(a, -1.0, 1.0)
-    bad = ~np.isfinite(a)
-    if bad.any():
-        phys[bad] = a[bad]
-    return phys
-
-
-def hover_action(config) -> np.ndarray:
-    """(A,) the nominal hover command (``U1 = m g``, no torque / no tilt): the 'previous action' at reset."""
-    a = np.zeros(INPUT_DIM if config.action_mode == "thrust_torque" else 3)
-    a[0] = config.params.hover_thrust_n
-    return a
-
-
-def resolve_threads(num_threads: int | None) -> int:
-    """The thread count to use: ``num_threads``, else ``$QUAD_FORMATION_THREADS``, else numba's maximum."""
-    if num_threads is None:
-        raw = os.environ.get(THREADS_ENV, "").strip()
-        if not raw:
-            return int(numba.config.NUMBA_NUM_THREADS)
-        try:
-            num_threads = int(raw)
-        except ValueError:
-            raise ValueError(f"{THREADS_ENV} must be a positive integer, got {raw!r}") from None
-    top = int(numba.config.NUMBA_NUM_THREADS)
-    if int(num_threads) != num_threads or not 1 <= num_threads <= top:
-        raise ValueError(f"num_threads must be an integer in [1, {top}] (NUMBA_NUM_THREADS), got {num_threads}")
-    return int(num_threads)
 
 
 class Consts(NamedTuple):
@@ -139,6 +89,9 @@ class Consts(NamedTuple):
     weights: np.ndarray  # rewards.weights_vector
     obs_starts: np.ndarray  # (13,) layout offsets
     bound: float
+    hover: np.ndarray  # (A,) the previous action after reset
+    init_pos: np.ndarray  # (N, 3) formation start [m]
+    spread_std: float  # initial-position spread [m]
     # the fields of disturbances.DisturbanceSpec, flat (numba's parallel loops take no nested tuples)
     scale: np.ndarray
     wind_mean: np.ndarray
@@ -293,18 +246,27 @@ def _step_parallel(c, sw, acts, out):
 
 
 @njit(**_JIT)
-def _observe_kernel(c, sw, out):
+def _observe_kernel(c, sw, mask, out):
     for m in range(sw.states.shape[0]):
-        _post_swarm_nb(m, c, sw, out, False)
+        if mask[m]:
+            _post_swarm_nb(m, c, sw, out, False)
 
 
-def entry_point(dispatcher, *args):
-    """The compiled entry of ``dispatcher`` for the types of ``args`` (compiled or loaded from the cache
-    now). Calling it skips numba's per-call type dispatch, which costs ~15 us for bundles of arrays;
-    callers must pass arguments of exactly these types."""
-    sig = tuple(numba.typeof(a) for a in args)
-    dispatcher.compile(sig)
-    return dispatcher.overloads[sig].entry_point
+@njit(**_JIT)
+def _reset_kernel(c, sw, mask, spread):
+    """New episodes for the swarms in mask: start states (spread (M, N, 3) standard normals), gust, counters."""
+    for m in range(mask.shape[0]):
+        if not mask[m]:
+            continue
+        sw.states[m, :, :] = 0.0
+        for i in range(sw.states.shape[1]):
+            sw.states[m, i, 0] = c.init_pos[i, 0] + spread[m, i, 0] * c.spread_std
+            sw.states[m, i, Y] = c.init_pos[i, 1] + spread[m, i, 1] * c.spread_std
+            sw.states[m, i, Z] = c.init_pos[i, 2] + spread[m, i, 2] * c.spread_std
+            sw.prev_actions[m, i, :] = c.hover
+        initial_gust_nb(sw.keys[m], c, sw.gust[m])
+        sw.step_count[m] = 0
+        sw.alive[m, :] = True
 
 
 class SwarmCore:
@@ -335,7 +297,7 @@ class SwarmCore:
             raise RuntimeError("ObservationLayout changed; update observations.OBS_ORDER and write_obs_nb")
         self.obs_dim = self.layout.size
         self.action_low, self.action_high, self.action_names = action_bounds(config)
-        self.action_dim = a = len(self.action_low)
+        self.action_dim = len(self.action_low)
         self.translational = config.action_mode == "translational"
         self.n_substeps = config.n_substeps
         self.dt_s = config.control_dt_s
@@ -350,7 +312,7 @@ class SwarmCore:
         """(n_steps + H + 1, 12): trajectory position, velocity, acceleration, attitude reference per control step."""
         f = config.formation
         self._offsets = np.ascontiguousarray(f.offsets_m, dtype=np.float64)
-        self._init_pos = np.asarray(f.initial_positions_m, dtype=np.float64)
+        self._init_pos = np.ascontiguousarray(f.initial_positions_m, dtype=np.float64)
         self._consts = Consts(
             self.translational, self.action_low, self.action_high, self._plant, pack(config.params),
             config.attitude_gains.vector(), float(config.psi_ref_rad), config.limits.u_low.astype(np.float64),
@@ -359,6 +321,7 @@ class SwarmCore:
             2.0 / (self.action_high - self.action_low), rewards.settings_vector(config),
             rewards.weights_vector(config.rewards),
             np.array([self.layout.slices[name].start for name in OBS_ORDER], dtype=np.int64), float(OBS_BOUND),
+            self._hover, self._init_pos, float(config.initial_position_std_m),
             *spec(config.disturbance, config.effects, self._h),
         )
         self.states = np.zeros((m, n, STATE_DIM))
@@ -371,48 +334,48 @@ class SwarmCore:
         self.rngs: list[np.random.Generator | None] = [None] * m
         self._was_reset = np.zeros(m, dtype=bool)
         self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
-        probe = (self._consts, self._swarms, np.zeros((m, n, a)), self._outputs())
-        self._step_kernel = entry_point(_step_parallel if self._parallel else _step_serial, *probe)
-        self._observe = entry_point(_observe_kernel, self._consts, self._swarms, probe[3])
+        c, sw, out, mask = self._consts, self._swarms, self._outputs(), np.ones(m, dtype=bool)
+        self._step_kernel = entry_point(_step_parallel if self._parallel else _step_serial, c, sw, self.prev_actions,
+                                        out)
+        self._observe = entry_point(_observe_kernel, c, sw, mask, out)
+        self._reset = entry_point(_reset_kernel, c, sw, mask, self.states)
 
     # ------------------------------------------------------------ reset / observe
 
     def reset(self, rngs: Sequence[np.random.Generator | None], mask: np.ndarray | None = None) -> dict:
         """Start new episodes for the swarms in ``mask`` (default all), each with its generator.
 
+        Each generator gives the initial-position spread ``(N, 3)``, then the episode key.
         Args:
             rngs: M entries; ``rngs[m]`` is used (and kept for the episode) where ``mask[m]``.
             mask: (M,) bool.
         Returns:
-            ``observe()`` of all swarms.
+            ``observe(mask)``.
         """
         mask = np.ones(self.batch_size, bool) if mask is None else np.asarray(mask, dtype=bool).reshape(self.batch_size)
         if len(rngs) != self.batch_size:
             raise ValueError(f"need {self.batch_size} generators, got {len(rngs)}")
+        spread = np.zeros((self.batch_size, self.n_quads, 3))
         for m in np.flatnonzero(mask):
             rng = rngs[m]
             if not isinstance(rng, np.random.Generator):
                 raise ValueError(f"reset of swarm {m} needs a numpy.random.Generator, got {type(rng).__name__}")
-            spread = rng.standard_normal((self.n_quads, 3)) * self.config.initial_position_std_m
-            state = self.states[m]
-            state[:] = 0.0
-            state[:, [0, Y, Z]] = self._init_pos + spread
+            spread[m] = rng.standard_normal((self.n_quads, 3))
             self.keys[m] = episode_key(rng)
-            initial_gust_nb(self.keys[m], self._consts, self._gust[m])
             self.rngs[m] = rng
-        self.step_count[mask] = 0
-        self.alive[mask] = True
-        self.prev_actions[mask] = self._hover
+        self._reset(self._consts, self._swarms, mask, spread)
         self._was_reset |= mask
-        return self.observe()
+        return self.observe(mask)
 
-    def observe(self) -> dict[str, np.ndarray]:
+    def observe(self, mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Observations and references of the current states (no rewards, nothing advances).
 
         Returns ``obs (M, N, D)`` float32, ``ref_position``, ``path_position``,
-        ``attitude_ref`` ``(M, N, 3)`` and ``time_s (M,)``."""
-        out = self._outputs()
-        self._observe(self._consts, self._swarms, out)  # writes only ``out``
+        ``attitude_ref`` ``(M, N, 3)`` and ``time_s (M,)``; rows of swarms outside ``mask``
+        (default: all swarms) are zero."""
+        out = self._outputs(np.zeros)
+        mask = np.ones(self.batch_size, bool) if mask is None else mask
+        self._observe(self._consts, self._swarms, mask, out)  # writes only ``out``
         return {"obs": out.obs, "ref_position": out.ref_position, "path_position": out.path_position,
                 "attitude_ref": out.attitude_ref, "time_s": self.step_count * self.dt_s}
 
@@ -450,9 +413,13 @@ class SwarmCore:
         if not np.isfinite(acts).all():
             self._check_finite(acts, live)
         out = self._outputs()
-        if self._parallel and numba.get_num_threads() != self.num_threads:
-            numba.set_num_threads(self.num_threads)
-        self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
+        if self._parallel:
+            with PARALLEL_LOCK:
+                if numba.get_num_threads() != self.num_threads:
+                    numba.set_num_threads(self.num_threads)
+                self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
+        else:
+            self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
         self.alive[:] = out.alive_out
         return {
             "obs": out.obs, "rewards": out.rewards, "reward_terms": out.reward_terms, "terminated": out.terminated,
@@ -475,9 +442,9 @@ class SwarmCore:
                 f"({self.action_names[j]}); give a finite value in [{self.action_low[j]}, {self.action_high[j]}]"
             )
 
-    def _outputs(self) -> Outputs:
+    def _outputs(self, e=np.empty) -> Outputs:
         m, n, a = self.batch_size, self.n_quads, self.action_dim
-        e, f64, b = np.empty, np.float64, np.bool_
+        f64, b = np.float64, np.bool_
         return Outputs(
             e((m, n, self.obs_dim), np.float32), e((m, n), f64), e((m, n, rewards.N_TERMS), f64), e((m, n), b),
             e((m, n), b), e((m, n, len(rewards.COUNTS)), np.int64), e((m, n), np.int64), e((m, n, 3), f64),

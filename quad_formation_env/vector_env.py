@@ -75,8 +75,8 @@ class SwarmBatch:
     generators, ``None`` before the first reset), ``num_envs`` M, ``n_quads`` N.
     """
 
-    def __init__(self, config: EnvConfig, num_envs: int) -> None:
-        self.core = SwarmCore(config, num_envs)
+    def __init__(self, config: EnvConfig, num_envs: int, num_threads: int | None = None) -> None:
+        self.core = SwarmCore(config, num_envs, num_threads)
         self.config = config
         self.num_envs = self.core.batch_size
         self.n_quads = self.core.n_quads
@@ -98,7 +98,7 @@ class SwarmBatch:
     def reset(
         self, seed: int | Sequence[int | None] | None = None, mask: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
-        """Reset the swarms in ``mask`` (default all); returns ``core.observe()`` of all swarms.
+        """Reset the swarms in ``mask`` (default all); returns ``core.observe(mask)`` (other rows zero).
 
         ``seed``: int s (swarm m gets s + m), a list of M seeds, or None (keep generators)."""
         m = self.num_envs
@@ -134,6 +134,8 @@ class QuadFormationVectorEnv(VectorEnv):
         max_episode_steps: ``TimeLimit`` truncation after that many steps (``None``: none;
             ``gymnasium.make_vec`` passes the id's value).
         config: a ready ``EnvConfig`` instead of ``scenario`` (overrides still apply).
+        num_threads: threads of the batched step (``quad_formation_env.threads``; default
+            ``$QUAD_FORMATION_THREADS`` or all cores); results do not depend on it.
         **overrides: any ``EnvConfig`` field (``make_config``).
 
     See the module docstring for spaces, autoreset and infos.
@@ -142,14 +144,15 @@ class QuadFormationVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, scenario: str = "paper", render_mode: str | None = None, *,
-                 max_episode_steps: int | None = None, config: EnvConfig | None = None, **overrides: Any) -> None:
+                 max_episode_steps: int | None = None, config: EnvConfig | None = None, num_threads: int | None = None,
+                 **overrides: Any) -> None:
         if render_mode is not None:
             raise ValueError(f"QuadFormationVectorEnv does not render (render_mode={render_mode!r}); use single envs")
         if max_episode_steps is not None and (int(max_episode_steps) != max_episode_steps or max_episode_steps < 1):
             raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps}")
         self.config = make_env_config(scenario, config, **overrides)
         self.public_config = self.config.public()
-        self.batch = SwarmBatch(self.config, num_envs)
+        self.batch = SwarmBatch(self.config, num_envs, num_threads)
         core = self.batch.core
         self.layout = core.layout
         self.num_envs = core.batch_size
@@ -229,13 +232,14 @@ class QuadFormationVectorEnv(VectorEnv):
         infos["agents"] = self._agent_infos(out if stepping.any() else None, stepping, rout, resetting)
         infos["_agents"] = np.ones(m, dtype=bool)
         if stepping.any():
+            team = out["reward_terms"][:, 0].copy()
+            for i in range(1, self._n):  # agent order, as team_reward
+                team = team + out["reward_terms"][:, i]
+            team[resetting] = 0.0
+            mask = _shared_mask(stepping)
             for t, name in enumerate(INFO_REWARD_KEYS):
-                acc = 0.0
-                for i in range(self._n):
-                    acc = acc + out["reward_terms"][:, i, t]
-                infos[name], infos[f"_{name}"] = np.where(stepping, acc, 0.0), stepping.copy()
-            any_clip = out["clipped"].any(-1) & stepping
-            infos["action_clipped"], infos["_action_clipped"] = any_clip, stepping.copy()
+                infos[name], infos[f"_{name}"] = team[:, t], mask
+            infos["action_clipped"], infos["_action_clipped"] = out["clipped"].any(-1) & stepping, mask
         self._autoreset = terminated | truncated
         return self._obs.copy(), rewards, terminated, truncated, infos
 
@@ -248,46 +252,52 @@ class QuadFormationVectorEnv(VectorEnv):
                      reset_mask: np.ndarray | None) -> dict:
         """Per-agent infos of the single env, batched as ``VectorEnv._add_info`` batches them:
         step infos where ``step_mask``, reset infos (zero terms, no crash) where ``reset_mask``,
-        zero / None with a False mask elsewhere."""
-        m = self.num_envs
+        zero with a False mask elsewhere. Values are views of per-step ``(M, N, ...)`` arrays;
+        the ``_key`` masks are one read-only array."""
+        m, n = self.num_envs, self._n
         none = np.zeros(m, dtype=bool)
         step_mask = none if step_out is None else step_mask
         reset_mask = none if reset_out is None else reset_mask
-        present = step_mask | reset_mask
         all_step = bool(step_mask.all())
 
-        def fill(step_vals, reset_vals, dtype) -> np.ndarray:
-            """(M, ...) array: step values, reset values (None = zeros), zeros elsewhere."""
+        def merged(key, shape, dtype, from_reset=False) -> np.ndarray:
+            """(M, ...) step values where step_mask, reset values where reset_mask, zeros elsewhere."""
             if all_step:
-                return np.array(step_vals, dtype=dtype)
-            ref = step_vals if step_vals is not None else reset_vals
-            arr = np.zeros(ref.shape, dtype=dtype)
-            if step_vals is not None and step_mask.any():
-                arr[step_mask] = step_vals[step_mask]
-            if reset_vals is not None and reset_mask.any():
-                arr[reset_mask] = reset_vals[reset_mask]
+                return step_out[key]
+            arr = np.zeros(shape, dtype=dtype)
+            if step_mask.any():
+                arr[step_mask] = step_out[key][step_mask]
+            if from_reset and reset_mask.any():
+                arr[reset_mask] = reset_out[key][reset_mask]
             return arr
 
-        src = step_out if step_out is not None else {}
-        time_s = {k: None if o is None else np.asarray(o["time_s"], dtype=np.float64)
-                  for k, o in (("s", step_out), ("r", reset_out))}
-        zeros_m = np.zeros(m)
+        terms = merged("reward_terms", (m, n, len(INFO_REWARD_KEYS)), np.float64)
+        applied = merged("applied", (m, n, 4), np.float64)
+        clipped = merged("clipped", (m, n), np.bool_)
+        counts = merged("counts", (m, n, 3), np.int64)
+        crash = merged("crash_reason", (m, n), np.int64)
+        time_s = merged("time_s", (m,), np.float64, True).astype(np.float64, copy=False)
+        refs = {k: merged(k, (m, n, 3), np.float64, True) for k in ("ref_position", "path_position", "attitude_ref")}
+        present = _shared_mask(step_mask | reset_mask)
         infos: dict[str, Any] = {}
         for i, agent in enumerate(self._agents):
-            d: dict[str, Any] = {}
-            for t, name in enumerate(INFO_REWARD_KEYS):
-                d[name] = fill(src["reward_terms"][:, i, t], None, np.float64) if step_out else zeros_m.copy()
-            d["applied_action"] = fill(src["applied"][:, i], None, np.float64) if step_out else np.zeros((m, 4))
-            d["action_clipped"] = fill(src["clipped"][:, i], None, np.bool_) if step_out else np.zeros(m, bool)
+            d: dict[str, Any] = {name: terms[:, i, t] for t, name in enumerate(INFO_REWARD_KEYS)}
+            d["applied_action"] = applied[:, i]
+            d["action_clipped"] = clipped[:, i]
             for c, key in enumerate(("collisions", "comm_losses", "violations")):
-                d[key] = fill(src["counts"][:, i, c], None, int) if step_out else np.zeros(m, dtype=int)
-            d["crash_reason"] = fill(src["crash_reason"][:, i], None, int) if step_out else np.zeros(m, dtype=int)
-            d["time_s"] = fill(time_s["s"], time_s["r"], np.float64)
-            for key in ("ref_position", "path_position", "attitude_ref"):
-                d[key] = fill(None if step_out is None else step_out[key][:, i],
-                              None if reset_out is None else reset_out[key][:, i], np.float64)
-            for key in list(d):
-                d[f"_{key}"] = present.copy()
+                d[key] = counts[:, i, c]
+            d["crash_reason"] = crash[:, i]
+            d["time_s"] = time_s
+            for key, arr in refs.items():
+                d[key] = arr[:, i]
+            d.update({f"_{key}": present for key in list(d)})
             infos[agent] = d
-            infos[f"_{agent}"] = present.copy()
+            infos[f"_{agent}"] = present
         return infos
+
+
+def _shared_mask(mask: np.ndarray) -> np.ndarray:
+    """A read-only copy of ``mask``, shared by every ``_key`` entry of one info dict."""
+    out = mask.copy()
+    out.flags.writeable = False
+    return out

@@ -7,7 +7,10 @@ Figures (medians of ``--repeats`` timed runs after a warm-up, on this machine):
   time counts. ``agent_steps_per_s``: live quads stepped per second in the same runs.
 - ``hover_env_steps_per_s``: the same with small random actions around hover, so all
   five quads stay alive for most of the run (the typical controller workload).
-- ``physics_share``: the bare compiled physics kernel (RK4 ZOH, 5 quads, 25 substeps,
+- ``bare_rk4_cpu_us``: the bare RK4 reference (``bare_rk4.py``: the same model in scalar
+  locals, noise pre-drawn, nothing else) on the 5 quads per control step; ``..._over_bare``:
+  its time / the package's physics kernel or the near-hover env step (1 = the physics limit).
+- ``physics_share``: the package's compiled physics kernel (RK4 ZOH, 5 quads, 25 substeps,
   noise increments) per control step divided by the env step time, both measured in
   the same repeats (interleaved) in process CPU time, which the other jobs on a shared
   machine disturb far less than wall time (``physics_share_wall`` is the wall-clock
@@ -52,21 +55,24 @@ def _env_run(env, action_dicts: list[dict]) -> tuple[float, float, int]:
     return time.perf_counter() - t0, time.process_time() - c0, agent_steps
 
 
-def _kernel_run(core, n_calls: int) -> tuple[float, float]:
-    """Wall and CPU seconds for n_calls of the bare physics kernel on the core's quads."""
+def _kernel_run(core, n_calls: int, which: str = "physics") -> tuple[float, float]:
+    """Wall and CPU seconds for n_calls of the package's physics kernel (``which="physics"``) or of
+    the bare reference RK4 (``"bare"``, ``bare_rk4.py``) on the core's quads, noise pre-drawn."""
+    from bare_rk4 import bare_rk4, problem
+
     from quad_formation_env.dynamics import _zoh_kernel
 
-    n = core.n_quads
-    states = np.ascontiguousarray(core.states.reshape(n, 12))
-    u = np.tile(core._hover, (n, 1))
-    wind = np.zeros((n, 3))
-    noise = np.random.default_rng(0).normal(0.0, 0.01, (n, core.n_substeps, 6))
+    states, u, plant, wind, noise, h, n_sub = problem(core.config, core.n_quads)
     out = np.empty_like(states)
-    h, n_sub, plant = core._h, core.n_substeps, core._plant
+    if which == "bare":
+        fn = lambda: bare_rk4(states, u, plant, wind, noise, h, n_sub, out)  # noqa: E731
+    else:
+        wind = np.ascontiguousarray(np.broadcast_to(wind[:, None], (core.n_quads, n_sub, 3)))
+        fn = lambda: _zoh_kernel(states, u, plant, wind, noise, h, n_sub, out)  # noqa: E731
     c0 = time.process_time()
     t0 = time.perf_counter()
     for _ in range(n_calls):
-        _zoh_kernel(states, u, plant, wind, noise, h, n_sub, out)
+        fn()
     return time.perf_counter() - t0, time.process_time() - c0
 
 
@@ -114,7 +120,8 @@ def run(args) -> dict:
     env.reset(seed=0)
     _env_run(env, uniform[:300])  # warm-up (and numba cache load)
     _kernel_run(core, 50)
-    env_t, env_c, agent_steps, hover_t, hover_c, kernel_t, kernel_c = [], [], [], [], [], [], []
+    _kernel_run(core, 50, "bare")
+    env_t, env_c, agent_steps, hover_t, hover_c, kernel_t, kernel_c, bare_c = [], [], [], [], [], [], [], []
     for r in range(repeats):
         env.reset(seed=r)
         t, c, k = _env_run(env, uniform)
@@ -128,6 +135,7 @@ def run(args) -> dict:
         t, c = _kernel_run(core, steps)
         kernel_t.append(t / steps)
         kernel_c.append(c / steps)
+        bare_c.append(_kernel_run(core, steps, "bare")[1] / steps)
     med = statistics.median
     env_step_s, hover_step_s, kernel_s = med(env_t), med(hover_t), med(kernel_t)
     env_cpu_s, hover_cpu_s, kernel_cpu_s = med(env_c), med(hover_c), med(kernel_c)
@@ -143,6 +151,9 @@ def run(args) -> dict:
         "hover_env_step_cpu_us": hover_cpu_s * 1e6,
         "physics_kernel_us": kernel_s * 1e6,
         "physics_kernel_cpu_us": kernel_cpu_s * 1e6,
+        "bare_rk4_cpu_us": med(bare_c) * 1e6,
+        "physics_kernel_over_bare": med(bare_c) / kernel_cpu_s,
+        "hover_env_over_bare": med(bare_c) / hover_cpu_s,
         "physics_share": kernel_cpu_s / env_cpu_s,
         "hover_physics_share": kernel_cpu_s / hover_cpu_s,
         "physics_share_wall": kernel_s / env_step_s,
@@ -174,8 +185,11 @@ def rows(result: dict) -> list[tuple[str, str]]:
          f"{result['env_step_us']:.1f} / {result['hover_env_step_us']:.1f}"),
         ("env step CPU [us] (random / near-hover)",
          f"{result['env_step_cpu_us']:.1f} / {result['hover_env_step_cpu_us']:.1f}"),
-        ("bare physics kernel per control step, wall / CPU [us]",
-         f"{result['physics_kernel_us']:.1f} / {result['physics_kernel_cpu_us']:.1f}"),
+        ("bare RK4 reference per control step, CPU [us]", f"{result['bare_rk4_cpu_us']:.1f}"),
+        ("physics kernel per control step, wall / CPU [us] (bare / kernel)",
+         f"{result['physics_kernel_us']:.1f} / {result['physics_kernel_cpu_us']:.1f} "
+         f"({result['physics_kernel_over_bare']:.2f})"),
+        ("near-hover env step: bare RK4 / env step (CPU)", f"{result['hover_env_over_bare']:.2f}"),
         ("physics_share, CPU (random / near-hover)",
          f"{result['physics_share']:.2f} / {result['hover_physics_share']:.2f}"),
         ("physics_share, wall (random)", f"{result['physics_share_wall']:.2f}"),
