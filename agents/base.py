@@ -86,6 +86,7 @@ POLICIES: dict[str, str] = {
     "pid_rate_limited": "agents.pid:RateLimitedPID",
     "mpc": "agents.mpc:ConventionalMPC",
     "mpc_fast": "agents.mpc:HierarchicalMPC",
+    "mpc_fast_rate_limited": "agents.mpc:RateLimitedHierarchicalMPC",
     "mpc_paper": "agents.mpc:PaperMPC",
     "rnn_mpc": "agents.rnn_mpc:RNNMPC",
     "rnn_mpc_fast": "agents.rnn_mpc:HierarchicalRNNMPC",

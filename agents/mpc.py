@@ -463,6 +463,25 @@ class HierarchicalMPC(ConventionalMPC):
     default_hierarchy = "fast"
 
 
+class RateLimitedHierarchicalMPC(HierarchicalMPC):
+    """``HierarchicalMPC`` whose rotational MPC also penalizes predicted Euler rates beyond Table 2's
+    1 rad/s (``rate_limits="table2"``): the counterpart of ``agents.pid.RateLimitedPID``."""
+
+    name = "mpc_fast_rate_limited"
+
+    def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None,
+                 predictor: Predictor | None = None, hierarchy: str | None = None, **overrides: Any) -> None:
+        super().__init__(config, mpc_config, predictor, hierarchy, **{"rate_limits": "table2", **overrides})
+
+    @classmethod
+    def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
+        return super().env_overrides(**{"rate_limits": "table2", **kwargs})
+
+    @classmethod
+    def loops(cls, **kwargs: Any) -> str:
+        return super().loops(**{"rate_limits": "table2", **kwargs})
+
+
 class PaperMPC(ConventionalMPC):
     """``ConventionalMPC`` as the paper's literal hierarchy: both MPCs at 4 Hz (hierarchy "paper")."""
 
@@ -470,5 +489,5 @@ class PaperMPC(ConventionalMPC):
     default_hierarchy = "paper"
 
 
-__all__ = ["MPCConfig", "ConventionalMPC", "HierarchicalMPC", "PaperMPC", "FALLBACKS", "TILT_LAGS", "HIERARCHIES",
+__all__ = ["MPCConfig", "ConventionalMPC", "HierarchicalMPC", "RateLimitedHierarchicalMPC", "PaperMPC", "FALLBACKS", "TILT_LAGS", "HIERARCHIES",
            "move_scale"]

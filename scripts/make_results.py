@@ -5,15 +5,20 @@ Usage::
     nice -n 10 python scripts/make_results.py --run   # run the three experiments, then write the page
     python scripts/make_results.py                    # only rebuild the page from the saved JSON
 
-It reads the JSON files that the three CLI commands write (``--run`` runs them first,
-with their defaults, through ``agents.cli.main``):
+It reads the JSON files that the runs of ``RUNS`` write (``--run`` runs them first, through
+``agents.cli.main`` and ``scripts/sweep_mpc_weights.py``):
 
-    quad-formation compare      -> results/compare/compare.json    (+ figures)
-    quad-formation sweep        -> results/sweep/sweep.json        (+ sweep_iae.png)
-    quad-formation generalize   -> results/generalize/generalize.json (+ generalize_iae.png)
+    quad-formation compare --seeds 0-9          -> results/compare/compare.json, compare_hierarchy.json
+    quad-formation compare --policies pid,mpc_paper,rnn_mpc_paper --seeds 0-9 -> results/compare_paper/
+    quad-formation compare --policies pid_fast,pid_rate_limited,mpc_fast,mpc_fast_rate_limited --seeds 0-9
+                                                -> results/rate_limits/
+    python scripts/sweep_mpc_weights.py         -> results/weight_sweep/weight_sweep.json
+    quad-formation sweep                        -> results/sweep/sweep.json        (+ sweep_iae.png)
+    quad-formation generalize                   -> results/generalize/generalize.json (+ generalize_iae.png)
 
-and writes ``docs/results.md``: the tables (``agents.lab.tables.metrics_table`` /
-``iae_table``), the paper's Table 4 next to ours, the embedded figures (copied to
+and writes ``docs/results.md``: the tables (``agents.lab.tables.hierarchy_table`` /
+``metrics_table`` / ``iae_table``, ``agents.lab.weight_sweep.weight_table``), the paper's Table 4
+next to ours, the embedded figures (copied to
 ``docs/figures/``, re-encoded as 256-colour PNGs when larger than 200 KB), the exact
 commands, seeds, package versions and machine that each run recorded. Every number on
 the page comes from those files; nothing measured is written here by hand. A run that is
@@ -34,16 +39,28 @@ from pathlib import Path
 import numpy as np
 
 from agents.lab.formatting import fmt, seed_text
-from agents.lab.tables import LABELS, PAPER_TABLE4, iae_table, label, mean_std, metrics_table
+from agents.lab.tables import LABELS, PAPER_TABLE4, hierarchy_table, iae_table, label, mean_std
+from agents.lab.weight_sweep import weight_table
 
 ROOT = Path(__file__).resolve().parents[1]
+EVAL_SEEDS = "0-9"
+RATE_LIMIT_POLICIES = "pid_fast,pid_rate_limited,mpc_fast,mpc_fast_rate_limited"
+PAPER_POLICIES = "pid,mpc_paper,rnn_mpc_paper"
 RUNS = {
-    "compare": ("results/compare", "quad-formation compare"),
-    "sweep": ("results/sweep", "quad-formation sweep"),
-    "generalize": ("results/generalize", "quad-formation generalize"),
+    "compare": ("results/compare", "compare.json", ["compare", "--seeds", EVAL_SEEDS, "--fig9"]),
+    "compare_paper": ("results/compare_paper", "compare.json",
+                      ["compare", "--policies", PAPER_POLICIES, "--seeds", EVAL_SEEDS, "--no-plots"]),
+    "rate_limits": ("results/rate_limits", "compare.json",
+                    ["compare", "--policies", RATE_LIMIT_POLICIES, "--seeds", EVAL_SEEDS, "--no-plots"]),
+    "weight_sweep": ("results/weight_sweep", "weight_sweep.json", None),
+    "sweep": ("results/sweep", "sweep.json", ["sweep"]),
+    "generalize": ("results/generalize", "generalize.json", ["generalize"]),
 }
-"""kind -> (default folder, command that writes ``<folder>/<kind>.json``)."""
-TITLES = {"compare": "1. Controllers compared", "sweep": "2. Model mismatch sweep", "generalize": "3. Generalization"}
+"""kind -> (default folder, JSON file it writes there, ``quad-formation`` arguments; None: the weight
+sweep script ``scripts/sweep_mpc_weights.py``)."""
+TITLES = {"compare": "1. Controllers compared", "compare_paper": "2. The paper's literal hierarchy",
+          "rate_limits": "3. Rate-limit handling", "weight_sweep": "4. Robustness of the MPC weights",
+          "sweep": "5. Model mismatch sweep", "generalize": "6. Generalization"}
 FIGURE_KINDS = ("formation_3d", "states", "relative_errors")
 """Per-controller figures embedded (Figs. 12, 11/13, 14); ``inputs`` stays in the run folder."""
 MAX_BYTES = 200_000
@@ -69,9 +86,17 @@ def copy_figure(src: Path, dst: Path) -> Path:
     return dst
 
 
-def load(folder: Path, kind: str) -> dict | None:
-    path = folder / f"{kind}.json"
+def load(folder: Path | None, kind: str) -> dict | None:
+    if folder is None:
+        return None
+    path = folder / RUNS[kind][1]
     return json.loads(path.read_text()) if path.exists() else None
+
+
+def command(kind: str) -> str:
+    """The command that writes ``kind``'s JSON with the defaults."""
+    argv = RUNS[kind][2]
+    return "python scripts/sweep_mpc_weights.py" if argv is None else " ".join(["quad-formation", *argv])
 
 
 @dataclass
@@ -96,14 +121,22 @@ def compare_section(data: dict, t: Target) -> list[str]:
     case = data["cases"][0]
     res = data["results"][case["label"]]
     s = data["settings"]
+    second = _load_file(t.folder / "compare_hierarchy.json")
     out = ["## 1. Controllers compared on the paper scenario", "",
            f"Scenario `{case['scenario']}`, overrides {_overrides(case['overrides'])}, seeds "
            f"{seed_text(data['seeds'])} (the same disturbance realization for every controller: common "
-           f"random numbers). Mean ± std over seeds; `completed` = episodes flown to the end without a crash.", "",
-           metrics_table(data), ""]
-    out += [*table4(data), ""]
-    out += [f"Episodes took {data['wall_s']:.0f} s in all; the whole command (with figures) "
-            f"{s.get('command_wall_s', float('nan')):.0f} s on the machine below.", ""]
+           f"random numbers). Mean ± std over seeds; the IAE ratio is paired by seed against the first row, with "
+           f"a 95 % Student t interval; every figure, violations included, on the paper's 4 Hz grid "
+           f"(3000 rate samples per episode); `completed` = episodes flown to the end without a crash.", "",
+           "### 1a. Outer loops compared: every controller over the same inner loop", "",
+           "The env's built-in attitude PD (100 Hz, `translational` action mode) closes the rotational loop "
+           "for every controller, so only the outer loops differ.", "", hierarchy_table(data), ""]
+    if second:
+        out += [f"### 1b. Full hierarchies compared ({second['settings'].get('hierarchy', 'fast')})", "",
+                "The translational DE-MPC (4 Hz, H_p 3, H_u 2) over a rotational DE-MPC at 20 Hz, against a "
+                "cascaded PID whose attitude loop runs at the same rate.", "", hierarchy_table(second), ""]
+    out += [f"Episodes took {data['wall_s'] + (second or {}).get('wall_s', 0.0):.0f} s in all; the whole "
+            f"command (with figures) {s.get('command_wall_s', float('nan')):.0f} s on the machine below.", ""]
     seed = data["seeds"][0]
     img = t.figure(f"compare_{case['scenario']}_seed{seed}_overlay.png", "compare_overlay.png", "overlay")
     if img:
@@ -124,19 +157,59 @@ def compare_section(data: dict, t: Target) -> list[str]:
         elif name.endswith(".png"):
             img = t.figure(name, name, "Fig. 9 prediction comparison")
             out += [img, ""] if img else []
+    if not any(p in res for p in ("mpc_paper", "rnn_mpc_paper")):
+        out += [*table4(data), ""]
+    return out
+
+
+def _load_file(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def paper_section(data: dict, t: Target) -> list[str]:
+    out = ["## 2. The paper's literal hierarchy: both MPCs at 4 Hz", "",
+           "The first release's MPC (`mpc_paper`, `rnn_mpc_paper`: rotational DE-MPC at 4 Hz with Table 3's budget, "
+           "Table 2 rate penalties, the one-period tilt delay model, no terminal cost) against the PID with its "
+           f"4 Hz deadbeat attitude law, seeds {seed_text(data['seeds'])}.", "", hierarchy_table(data), ""]
+    return out + [*table4(data), "", f"Episodes took {data['wall_s']:.0f} s in all.", ""]
+
+
+def rate_limit_section(data: dict, t: Target) -> list[str]:
+    return ["## 3. Rate-limit handling", "",
+            "Eqs. (12b)/(15) constrain the rotational outputs (angles) only (`rate_limits=\"angles\"`, the default); "
+            "`mpc_fast_rate_limited` also S-penalizes predicted Euler rates beyond Table 2's 1 rad/s "
+            "(`rate_limits=\"table2\"`); `pid_rate_limited` clamps its attitude PD's rate setpoint to 1 rad/s. "
+            f"All over a 20 Hz rotational loop, seeds {seed_text(data['seeds'])}.", "", hierarchy_table(data), "",
+            f"Episodes took {data['wall_s']:.0f} s in all.", ""]
+
+
+def weight_section(data: dict, t: Target) -> list[str]:
+    out = ["## 4. Robustness of the MPC weights", "",
+           f"`{data['policy']}` over the grid q_velocity x rho on the tuning seeds {seed_text(data['seeds'])} (not "
+           "the evaluation seeds), with the LQR terminal cost (eq. 33e relaxed; the default scale) and without it "
+           f"(scale 0). A setting is *diverged* when its mean IAE exceeds {data['settings']['diverged_factor']:g}x "
+           "the best of its terminal scale.", "", weight_table(data), ""]
+    n_div = {str(k): sum(c["diverged"] for c in data["cells"] if c["terminal_scale"] == k)
+             for k in data["settings"]["terminal_scales"]}
+    out += ["Diverged settings: " + ", ".join(f"terminal scale {'default' if k == 'None' else k}: {v} of "
+                                               f"{len(data['cells']) // len(n_div)}" for k, v in n_div.items())
+            + f". The sweep took {data['wall_s']:.0f} s.", ""]
     return out
 
 
 def table4(data: dict) -> list[str]:
-    """The paper's Table 4 next to our IAE for the same two controllers."""
+    """The paper's Table 4 next to our IAE for the same two controllers (the literal 4 Hz hierarchy
+    ``mpc_paper`` / ``rnn_mpc_paper`` where the run has it, else ``mpc`` / ``rnn_mpc``)."""
     res = data["results"][data["cases"][0]["label"]]
     rows = ["### The paper's Table 4 next to ours", "", "| controller | paper IAE | our IAE (mean ± std) |",
             "|---|---|---|"]
     ours = {}
+    literal = any(p in res for p in ("mpc_paper", "rnn_mpc_paper"))
     for pol, paper in PAPER_TABLE4.items():
-        if pol in res:
-            ours[pol] = float(res[pol]["summary"]["iae"]["mean"])
-            rows.append(f"| {label(pol)} | {paper} | {mean_std(res[pol], 'iae')} |")
+        key = f"{pol}_paper" if literal else pol
+        if key in res:
+            ours[pol] = float(res[key]["summary"]["iae"]["mean"])
+            rows.append(f"| {label(key)} | {paper} | {mean_std(res[key], 'iae')} |")
         else:
             why = data["skipped"].get(data["cases"][0]["label"], {}).get(pol, "not run")
             rows.append(f"| {label(pol)} | {paper} | n/a ({why}) |")
@@ -144,7 +217,8 @@ def table4(data: dict) -> list[str]:
     rows.append("")
     if len(ours) == 2:
         ratio = ours["mpc"] / ours["rnn_mpc"]
-        by_seed = [{e["seed"]: float(e["metrics"]["iae"]) for e in res[p]["episodes"]} for p in ("mpc", "rnn_mpc")]
+        keys = ("mpc_paper", "rnn_mpc_paper") if literal else ("mpc", "rnn_mpc")
+        by_seed = [{e["seed"]: float(e["metrics"]["iae"]) for e in res[p]["episodes"]} for p in keys]
         diff = np.array([by_seed[0][k] - by_seed[1][k] for k in by_seed[0] if k in by_seed[1]])
         verdict = ("RNN-DE-MPC has the lower IAE, as in the paper" if ratio > 1 else
                    "RNN-DE-MPC does **not** have the lower IAE here, unlike the paper")
@@ -219,7 +293,8 @@ def provenance(runs: dict[str, dict | None]) -> list[str]:
            "`python scripts/make_results.py` rebuilds the page; `nice -n 10 python scripts/make_results.py --run` "
            "does all of it.", "", "```"]
     for kind, data in runs.items():
-        cmd = RUNS[kind][1] if data is None else data["settings"].get("command_line", RUNS[kind][1])
+        cmd = command(kind) if data is None else (data.get("command_line") or
+                                                   data.get("settings", {}).get("command_line", command(kind)))
         out.append(cmd.replace(f"{ROOT}/", "") + ("   # not run yet" if data is None else ""))
     out += ["```", "", "| run | seeds | wall time [s] | 1-min load (start / end) | git commit | started as |",
             "|---|---|---|---|---|---|"]
@@ -229,7 +304,7 @@ def provenance(runs: dict[str, dict | None]) -> list[str]:
         env = data["environment"]
         commit = env["git_commit"] + (f" + uncommitted {', '.join(env['git_modified'])}"
                                       if env.get("git_modified") else "")
-        wall = data["settings"].get("command_wall_s", data["wall_s"])
+        wall = data["settings"].get("command_wall_s", data["wall_s"]) if "settings" in data else data["wall_s"]
         load = f"{env.get('load_average_1min') or 0:.1f} / {env.get('load_average_1min_end') or 0:.1f}"
         out.append(f"| {kind} | {seed_text(data['seeds'])} | {wall:.0f} | {load} | {commit} | `{env['command']}` |")
     out.append("")
@@ -244,7 +319,7 @@ def provenance(runs: dict[str, dict | None]) -> list[str]:
 
 def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
     """Write ``doc`` and the figures from the saved runs; returns ``doc``."""
-    runs = {k: load(folders[k], k) for k in RUNS}
+    runs = {k: load(folders.get(k), k) for k in RUNS}
     made: list[str] = []
     rel = Path(os.path.relpath(figs.resolve(), doc.resolve().parent)).as_posix()
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -252,11 +327,13 @@ def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
              f"*Generated by `scripts/make_results.py` on {now} from the saved runs; do not edit by hand.*", "",
              "Controllers: " + ", ".join(f"`{k}` = {v}" for k, v in LABELS.items() if k != "pid_translational")
              + ". Metrics: DESIGN section 8 (`quad_formation_env/metrics.py`).", ""]
-    sections = {"compare": compare_section, "sweep": sweep_section, "generalize": generalize_section}
+    sections = {"compare": compare_section, "compare_paper": paper_section, "rate_limits": rate_limit_section,
+                "weight_sweep": weight_section, "sweep": sweep_section, "generalize": generalize_section}
     for kind, fn in sections.items():
         if runs[kind] is None:
-            lines += [f"## {TITLES[kind]}", "", f"Not run yet: `{RUNS[kind][1]}` writes `{kind}.json` into "
-                      f"`{_rel(folders[kind])}`.", ""]
+            where = _rel(folders[kind]) if folders.get(kind) else RUNS[kind][0]
+            lines += [f"## {TITLES[kind]}", "", f"Not run yet: `{command(kind)}` writes `{RUNS[kind][1]}` into "
+                      f"`{where}`.", ""]
         else:
             lines += fn(runs[kind], Target(folders[kind], figs, rel, made))
     lines += provenance(runs)
@@ -270,8 +347,8 @@ def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--run", action="store_true", help="run compare, sweep and generalize first (long)")
-    for kind, (folder, _) in RUNS.items():
+    parser.add_argument("--run", action="store_true", help="run every experiment of RUNS first (long)")
+    for kind, (folder, _, _) in RUNS.items():
         parser.add_argument(f"--{kind}", type=Path, default=ROOT / folder, metavar="DIR",
                             help=f"folder of {kind}.json (default: {folder})")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs/results.md", help="page to write")
@@ -281,8 +358,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.run:
         from agents.cli import main as cli_main
 
-        for kind in RUNS:
-            code = cli_main([kind, "--out", str(folders[kind]), *(["--fig9"] if kind == "compare" else [])])
+        for kind, (_, _, argv) in RUNS.items():
+            if argv is None:
+                import sweep_mpc_weights
+
+                code = sweep_mpc_weights.main(["--out", str(folders[kind])])
+            else:
+                code = cli_main([*argv, "--out", str(folders[kind])])
             if code != 0:
                 print(f"{kind} failed with exit code {code}", file=sys.stderr)
                 return code

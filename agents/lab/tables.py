@@ -13,6 +13,7 @@ from .formatting import fmt
 LABELS = {"pid": "PID", "pid_translational": "PID (translational)", "mpc": "MPC (nominal model)",
           "rnn_mpc": "RNN-DE-MPC", "ppo": "PPO", "pid_fast": "PID (20 Hz attitude)",
           "pid_rate_limited": "PID (20 Hz attitude, rate-limited)", "mpc_fast": "MPC (20 Hz rotational MPC)",
+          "mpc_fast_rate_limited": "MPC (20 Hz rotational MPC, Table 2 rates)",
           "mpc_paper": "MPC (paper: both 4 Hz)", "rnn_mpc_fast": "RNN-DE-MPC (20 Hz rotational MPC)",
           "rnn_mpc_paper": "RNN-DE-MPC (paper: both 4 Hz)"}
 """Display names of the registry's policies."""

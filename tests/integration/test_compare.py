@@ -164,7 +164,8 @@ def test_make_results_builds_the_page(runs, tmp_path):
     assert not (doc.parent / "figures" / "sweep_old.png").exists()  # stale ones of this page go
     # a missing run is reported with its command instead of failing
     empty = make_results.build({k: tmp_path / "none" for k in folders}, tmp_path / "r2.md", tmp_path / "f2")
-    assert "Not run yet: `quad-formation compare`" in empty.read_text()
+    assert "Not run yet: `quad-formation compare --seeds 0-9" in empty.read_text()
+    assert "Not run yet: `python scripts/sweep_mpc_weights.py`" in empty.read_text()
 
 
 def test_fig9_hook_is_called_once_and_reused(tmp_path, monkeypatch):
