@@ -333,6 +333,7 @@ class SwarmCore:
         self._swarms = Swarms(self.states, self.step_count, self.alive, self.prev_actions, self.keys, self._gust)
         self.rngs: list[np.random.Generator | None] = [None] * m
         self._was_reset = np.zeros(m, dtype=bool)
+        self._alive_next, self._clipped_actions = np.zeros((m, n), dtype=bool), np.zeros_like(self.prev_actions)
         self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
         c, sw, out, mask = self._consts, self._swarms, self._outputs(), np.ones(m, dtype=bool)
         self._step_kernel = entry_point(_step_parallel if self._parallel else _step_serial, c, sw, self.prev_actions,
@@ -443,13 +444,14 @@ class SwarmCore:
             )
 
     def _outputs(self, e=np.empty) -> Outputs:
-        m, n, a = self.batch_size, self.n_quads, self.action_dim
+        """Fresh output arrays; the clipped actions and the next alive mask (internal) reuse scratch."""
+        m, n = self.batch_size, self.n_quads
         f64, b = np.float64, np.bool_
         return Outputs(
             e((m, n, self.obs_dim), np.float32), e((m, n), f64), e((m, n, rewards.N_TERMS), f64), e((m, n), b),
             e((m, n), b), e((m, n, len(rewards.COUNTS)), np.int64), e((m, n), np.int64), e((m, n, 3), f64),
-            e((m, n, 3), f64), e((m, n, 3), f64), e((m, n, self.config.preview_steps, 3), f64), e((m, n), b),
-            e((m, n), b), e((m, n, a), f64), e((m, n, INPUT_DIM), f64),
+            e((m, n, 3), f64), e((m, n, 3), f64), e((m, n, self.config.preview_steps, 3), f64), self._alive_next,
+            e((m, n), b), self._clipped_actions, e((m, n, INPUT_DIM), f64),
         )
 
     def path_table(self) -> np.ndarray:

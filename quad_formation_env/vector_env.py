@@ -186,6 +186,7 @@ class QuadFormationVectorEnv(VectorEnv):
         out = self.batch.reset(seed, mask)
         self._autoreset[mask] = False
         self._elapsed[mask] = 0
+        self._obs = self._obs.copy()  # the array a previous step returned stays the user's
         self._obs[mask] = out["obs"].reshape(self.num_envs, -1)[mask]
         self._was_reset = True
         return self._obs.copy(), {"agents": self._agent_infos(None, None, out, mask), "_agents": mask.copy()}
@@ -222,13 +223,13 @@ class QuadFormationVectorEnv(VectorEnv):
             trunc = trunc | (self._elapsed >= self.max_episode_steps)
         terminated[stepping] = term[stepping]
         truncated[stepping] = trunc[stepping]
-        self._obs[stepping] = out["obs"].reshape(m, -1)[stepping]
+        obs = out["obs"].reshape(m, -1)  # fresh per step: returned without a copy
         infos: dict[str, Any] = {}
         rout = None
         if resetting.any():
             rout = self.batch.reset(None, resetting)
             self._elapsed[resetting] = 0
-            self._obs[resetting] = rout["obs"].reshape(m, -1)[resetting]
+            obs[resetting] = rout["obs"].reshape(m, -1)[resetting]
         infos["agents"] = self._agent_infos(out if stepping.any() else None, stepping, rout, resetting)
         infos["_agents"] = np.ones(m, dtype=bool)
         if stepping.any():
@@ -241,7 +242,8 @@ class QuadFormationVectorEnv(VectorEnv):
                 infos[name], infos[f"_{name}"] = team[:, t], mask
             infos["action_clipped"], infos["_action_clipped"] = out["clipped"].any(-1) & stepping, mask
         self._autoreset = terminated | truncated
-        return self._obs.copy(), rewards, terminated, truncated, infos
+        self._obs = obs
+        return obs, rewards, terminated, truncated, infos
 
     def render(self) -> None:
         raise NotImplementedError("QuadFormationVectorEnv does not render; use single envs (gymnasium.make)")
