@@ -106,7 +106,7 @@ from .mpc_solver import ROT, TRANS, SubsystemMPC
 from .predictors import NominalPredictor, Predictor
 
 
-def _settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any]) -> MPCConfig:
+def resolve_settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any]) -> MPCConfig:
     """``MPCConfig`` from a base config, a hierarchy name and field overrides (checked)."""
     valid = {f.name for f in dataclasses.fields(MPCConfig)}
     unknown = sorted(set(overrides) - valid)
@@ -145,7 +145,7 @@ class ConventionalMPC(PolicyBase):
         super().__init__(config)
         if hierarchy is None and mpc_config is None:
             hierarchy = self.default_hierarchy
-        self.mpc = m = _settings(mpc_config, hierarchy, overrides)
+        self.mpc = m = resolve_settings(mpc_config, hierarchy, overrides)
         need = self._env_needs(m)
         if config.action_mode != need["action_mode"]:
             raise ValueError(f"{type(self).__name__} with inner_loop={m.inner_loop!r} needs action_mode="
@@ -187,7 +187,7 @@ class ConventionalMPC(PolicyBase):
         mpc_config, hierarchy = kw.pop("mpc_config", None), kw.pop("hierarchy", None)
         if hierarchy is None and mpc_config is None:
             hierarchy = cls.default_hierarchy
-        need = cls._env_needs(_settings(mpc_config, hierarchy, kw))
+        need = cls._env_needs(resolve_settings(mpc_config, hierarchy, kw))
         out: dict[str, Any] = {"action_mode": need["action_mode"], "control_hz": need["control_hz"]}
         if need["preview_steps"] > PublicConfig.preview_steps:
             out["preview_steps"] = need["preview_steps"]
@@ -200,7 +200,7 @@ class ConventionalMPC(PolicyBase):
         mpc_config, hierarchy = kw.pop("mpc_config", None), kw.pop("hierarchy", None)
         if hierarchy is None and mpc_config is None:
             hierarchy = cls.default_hierarchy
-        m = _settings(mpc_config, hierarchy, kw)
+        m = resolve_settings(mpc_config, hierarchy, kw)
         outer = f"translational DE-MPC {m.translational_hz:g} Hz"
         if m.inner_loop == "builtin":
             return f"{outer} / built-in attitude PD 100 Hz"
@@ -280,7 +280,8 @@ class ConventionalMPC(PolicyBase):
 
     @property
     def last_problem(self) -> dict[Subsystem, tuple]:
-        """Per subsystem (``Subsystem``, or its name), the latest DE problem ``(cost, low, high, init)`` (for benchmarks, debugging)."""
+        """Per subsystem (``Subsystem``, or its name), the latest DE problem ``(cost, low, high, init)``
+        (for benchmarks, debugging)."""
         return {k: s.last_problem for k, s in self.solvers.items() if s.last_problem is not None}
 
     @property

@@ -138,12 +138,12 @@ def step_translational(
     batch = state.shape[:-1]
     w, nz = dynamics.flat_disturbances(batch, n_substeps, wind_mps, noise)
     n = len(w)
-    ut = dynamics._flat(u_translational, batch, 3)
+    ut = dynamics.flat_batch(u_translational, batch, 3)
     psi = np.ascontiguousarray(np.broadcast_to(psi_ref_rad, batch), dtype=np.float64).reshape(n)
     out = np.empty((n, STATE_DIM))
     u_mean = np.empty((n, INPUT_DIM))
     _closed_loop_kernel(
-        dynamics._flat(state, batch, STATE_DIM), ut, psi, gains.vector(), plant, pack(nominal),
+        dynamics.flat_batch(state, batch, STATE_DIM), ut, psi, gains.vector(), plant, pack(nominal),
         limits.u_low, limits.u_high, w, nz, dt_s / n_substeps, n_substeps, out, u_mean,
     )
     return out.reshape(batch + (STATE_DIM,)), u_mean.reshape(batch + (INPUT_DIM,))

@@ -20,6 +20,7 @@ from .formation import FORMATIONS, Formation, paper_square, unreachable_at_start
 from .params import AttitudeGains, Disturbance, Limits, PlantEffects, QuadParams
 from .trajectories import Helix, Trajectory, make_trajectory
 
+
 class ActionMode(str, enum.Enum):
     """What an agent commands: ``thrust_torque`` ``[U1..U4]`` or ``translational`` ``[U1, u_x, u_y]``
     (with the built-in attitude loop). ``str``-valued: equal to, and printed / serialized as,

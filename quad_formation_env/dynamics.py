@@ -251,7 +251,7 @@ def zoh_quad_nb(x, u, p, wind, noise, h, n_sub, out):
 
 
 @njit(**_JIT)
-def _zoh_kernel(states, u, p, wind, noise, h, n_sub, out):
+def zoh_kernel(states, u, p, wind, noise, h, n_sub, out):
     """states (B, 12), u (B, 4), wind (B, n_sub, 3), noise (B, n_sub, 6) or (B, 0, 6) -> out (B, 12)."""
     for b in range(states.shape[0]):
         zoh_quad_nb(states[b], u[b], p, wind[b], noise[b], h, n_sub, out[b])
@@ -322,7 +322,8 @@ def _packed(params: QuadParams | np.ndarray, effects: PlantEffects | None) -> np
     return np.ascontiguousarray(params, dtype=np.float64)
 
 
-def _flat(a: np.ndarray, batch: tuple[int, ...], width: int) -> np.ndarray:
+def flat_batch(a: np.ndarray, batch: tuple[int, ...], width: int) -> np.ndarray:
+    """``a`` broadcast to ``batch + (width,)`` as a C-contiguous float64 ``(prod(batch), width)`` array."""
     return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), batch + (width,))).reshape(-1, width)
 
 
@@ -354,7 +355,7 @@ def derivative(
     w = np.zeros(3) if wind_mps is None else wind_mps
     out = np.empty((int(np.prod(batch)), STATE_DIM))
     p = _packed(params, effects)
-    _deriv_kernel(_flat(state, batch, STATE_DIM), _flat(u, batch, INPUT_DIM), p, _flat(w, batch, 3), out)
+    _deriv_kernel(flat_batch(state, batch, STATE_DIM), flat_batch(u, batch, INPUT_DIM), p, flat_batch(w, batch, 3), out)
     return out.reshape(batch + (STATE_DIM,))
 
 
@@ -382,8 +383,8 @@ def step(
     batch = np.broadcast_shapes(state.shape[:-1], np.shape(u)[:-1])
     w, nz = flat_disturbances(batch, n_substeps, wind_mps, noise)
     out = np.empty((len(w), STATE_DIM))
-    _zoh_kernel(
-        _flat(state, batch, STATE_DIM), _flat(u, batch, INPUT_DIM), _packed(params, effects),
+    zoh_kernel(
+        flat_batch(state, batch, STATE_DIM), flat_batch(u, batch, INPUT_DIM), _packed(params, effects),
         w, nz, dt_s / n_substeps, n_substeps, out,
     )
     return out.reshape(batch + (STATE_DIM,))
@@ -401,7 +402,7 @@ def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_
     out = np.empty((n, horizon, 6))
     p = _packed(params, None)
     w = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=np.float64).reshape(3)
-    _sub_rollout_kernel(kind, _flat(x0, batch, 6), us, p, dt_s / n_substeps, n_substeps, omega_r, w, out)
+    _sub_rollout_kernel(kind, flat_batch(x0, batch, 6), us, p, dt_s / n_substeps, n_substeps, omega_r, w, out)
     return out.reshape(batch + (horizon, 6))
 
 
@@ -426,7 +427,7 @@ def _subsystem_derivative(kind, x, u, params, effects, omega_r, wind_mps):
     batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
     out = np.empty((int(np.prod(batch)), 6))
     w = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=np.float64).reshape(3)
-    _sub_deriv_kernel(kind, _flat(x, batch, 6), _flat(u, batch, 3), _packed(params, effects), omega_r, w, out)
+    _sub_deriv_kernel(kind, flat_batch(x, batch, 6), flat_batch(u, batch, 3), _packed(params, effects), omega_r, w, out)
     return out.reshape(batch + (6,))
 
 

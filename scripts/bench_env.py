@@ -60,7 +60,7 @@ def _kernel_run(core, n_calls: int, which: str = "physics") -> tuple[float, floa
     the bare reference RK4 (``"bare"``, ``bare_rk4.py``) on the core's quads, noise pre-drawn."""
     from bare_rk4 import bare_rk4, problem
 
-    from quad_formation_env.dynamics import _zoh_kernel
+    from quad_formation_env.dynamics import zoh_kernel
 
     states, u, plant, wind, noise, h, n_sub = problem(core.config, core.n_quads)
     out = np.empty_like(states)
@@ -68,7 +68,7 @@ def _kernel_run(core, n_calls: int, which: str = "physics") -> tuple[float, floa
         fn = lambda: bare_rk4(states, u, plant, wind, noise, h, n_sub, out)  # noqa: E731
     else:
         wind = np.ascontiguousarray(np.broadcast_to(wind[:, None], (core.n_quads, n_sub, 3)))
-        fn = lambda: _zoh_kernel(states, u, plant, wind, noise, h, n_sub, out)  # noqa: E731
+        fn = lambda: zoh_kernel(states, u, plant, wind, noise, h, n_sub, out)  # noqa: E731
     c0 = time.process_time()
     t0 = time.perf_counter()
     for _ in range(n_calls):

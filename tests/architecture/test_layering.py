@@ -109,3 +109,27 @@ def test_the_checks_catch_what_they_look_for():
     assert find_cycle({"a": {"b": 1}, "b": {}}) == []
     assert layer("agents.lab.compare") > layer("agents.mpc") > layer("quad_formation_env.core")
     assert layer("agents.cli") > layer("agents.lab")
+
+
+def private_imports(roots=("quad_formation_env", "agents", "scripts", "examples")) -> list[str]:
+    """``path:line name`` for every ``from X import _name`` of a project module (or ``X._name``
+    attribute imports) outside ``X``'s own file: private names stay in their module."""
+    mods = modules()
+    bad = []
+    for root in roots:
+        for path in sorted((ROOT / root).rglob("*.py")) if (ROOT / root).is_dir() else []:
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if not isinstance(node, ast.ImportFrom) or node.module == "__future__":
+                    continue
+                base = node.module or ""
+                if node.level or base.split(".")[0] in PACKAGES:
+                    for a in node.names:
+                        if a.name.startswith("_") and not a.name.startswith("__"):
+                            bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {a.name}")
+    del mods
+    return bad
+
+
+def test_no_private_name_is_imported_across_modules():
+    bad = private_imports()
+    assert not bad, "private names imported from another module:\n" + "\n".join(bad)
