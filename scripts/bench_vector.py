@@ -7,7 +7,7 @@ marked wall; "/ bare" is the ratio to the bare RK4 (``bare_rk4.py``) measured in
 repeats on the same ``(M N, 12)`` batch: the physics limit.
 
 - ``bare_M{M}``: ``bare_rk4.bare_rk4`` (RK4 in registers, noise pre-drawn, nothing else).
-- ``physics_M{M}``: ``dynamics._zoh_kernel`` (the package's RK4 zero-order hold, noise pre-drawn).
+- ``physics_M{M}``: ``dynamics.zoh_kernel`` (the package's RK4 zero-order hold, noise pre-drawn).
 - ``core_M{M}``: ``SwarmCore.step`` on one thread: clipping, the in-kernel noise and gust
   streams, physics, crash checks, rewards and observations (swarms reset outside the timing
   every 6 steps, before the open-loop quads tip over).
@@ -87,7 +87,7 @@ def _vector(m: int, repeats: int, min_s: float, top: int) -> dict[str, float]:
     out = np.empty_like(states)
     wind_sub = np.ascontiguousarray(np.broadcast_to(wind[:, None], (nq, n_sub, 3)))
     bare = lambda: bare_rk4(states, u, p, wind, noise, h, n_sub, out)  # noqa: E731
-    phys = lambda: dynamics._zoh_kernel(states, u, p, wind_sub, noise, h, n_sub, out)  # noqa: E731
+    phys = lambda: dynamics.zoh_kernel(states, u, p, wind_sub, noise, h, n_sub, out)  # noqa: E731
     bare(), phys()
     per_call = max(cpu_seconds(bare, 3) / 3, 1e-6)
     n_steps = max(6, int(min_s / (2.0 * per_call)) // 6 * 6)
