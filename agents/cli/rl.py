@@ -19,6 +19,8 @@ def _add_train_rl(p: argparse.ArgumentParser) -> None:
                         "pip install 'quad-formation[rllib]'); both write the same weights format")
     p.add_argument("--num-env-runners", type=int, default=None, metavar="N",
                    help="rllib: sampling processes (default 2; 0 samples in the driver)")
+    p.add_argument("--envs-per-runner", type=int, default=None, metavar="M",
+                   help="rllib: swarms each env runner steps together (default 8)")
     p.add_argument("--ray-address", default=None, metavar="ADDRESS",
                    help="rllib: an existing Ray cluster (e.g. auto); default: a local instance")
     p.add_argument("--algorithm", choices=["ppo", "sac"], default=None, help="RL algorithm (default ppo)")
@@ -53,8 +55,9 @@ def _run_train_rl(args: argparse.Namespace) -> int:
     sb3_only = [o for o in ("swarms", "pretrain_steps", "eval_every") if getattr(args, o) is not None]
     if args.backend == "rllib" and sb3_only:
         raise UsageError(f"--{sb3_only[0].replace('_', '-')} is an sb3 option; --backend rllib does not take it")
-    if args.backend == "sb3" and (args.num_env_runners is not None or args.ray_address):
-        raise UsageError("--num-env-runners and --ray-address need --backend rllib")
+    if args.backend == "sb3" and (args.num_env_runners is not None or args.envs_per_runner is not None
+                                  or args.ray_address):
+        raise UsageError("--num-env-runners, --envs-per-runner and --ray-address need --backend rllib")
     try:
         if args.backend == "rllib":
             from agents.lab.rllib_training import import_rllib, train_from_args

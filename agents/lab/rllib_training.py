@@ -15,7 +15,8 @@ RLlib's default PPO network with separate actor and critic MLPs (``net_arch`` hi
 ``tanh``) and a state-independent log std (``free_log_std``): the same network as SB3's
 ``ActorCriticPolicy`` with ``net_arch={"pi": arch, "vf": arch}``. Batch sizes count
 agent-steps (``count_steps_by="agent_steps"``), like SB3's. ``num_env_runners`` processes
-sample in parallel (on a cluster: ``ray_address``); the learner runs in the driver.
+sample in parallel (on a cluster: ``ray_address``), each stepping ``envs_per_runner`` swarms
+with one batched forward pass; the learner runs in the driver.
 
 **Files.** ``<out>/checkpoints/iter_<k>/`` (RLlib checkpoints, ``Algorithm.from_checkpoint``
 restores them) every ``checkpoint_every`` iterations and at the end, and the export
@@ -118,6 +119,8 @@ class RllibSettings:
     """Agent-steps to train for (whole iterations: rounded up to ``train_batch_size``)."""
     num_env_runners: int = 2
     """Sampling processes (0: sample in the driver)."""
+    envs_per_runner: int = 8
+    """Swarms each env runner steps together (one batched policy forward for all their quads)."""
     seed: int = 0
     net_arch: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
@@ -136,7 +139,7 @@ class RllibSettings:
     """Iterations between RLlib checkpoints (0: only at the end)."""
 
     def __post_init__(self) -> None:
-        for name in ("total_steps", "train_batch_size", "minibatch_size", "num_epochs"):
+        for name in ("total_steps", "train_batch_size", "minibatch_size", "num_epochs", "envs_per_runner"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"RllibSettings.{name} must be >= 1, got {getattr(self, name)}")
         if self.num_env_runners < 0:
@@ -183,7 +186,8 @@ def build_config(settings: RllibSettings):
                                free_log_std=True, vf_share_layers=False)
     return (PPOConfig()
             .environment(ENV_NAME, env_config=settings.env_config())
-            .env_runners(num_env_runners=settings.num_env_runners, num_cpus_per_env_runner=1)
+            .env_runners(num_env_runners=settings.num_env_runners, num_cpus_per_env_runner=1,
+                         num_envs_per_env_runner=settings.envs_per_runner)
             .multi_agent(policies={MODULE_ID}, policy_mapping_fn=_shared, count_steps_by="agent_steps")
             .rl_module(model_config=model)
             .training(lr=settings.learning_rate, gamma=settings.gamma, lambda_=settings.gae_lambda,
@@ -225,7 +229,8 @@ def export_policy(state: dict[str, np.ndarray], settings: RllibSettings, prefix:
     """Write RLlib weights ``state`` (``learner_state``) as ``<prefix>.safetensors + .json`` in the
     project's RL weights format; ``extra`` goes into the metadata, and with ``eval_seeds`` the
     exported policy's mean metrics on them (``agents.rl.evaluate_model``, without Ray)."""
-    from agents.rl import build_policy, policy_metadata, save_policy
+    from agents.rl import build_policy, policy_metadata
+    from agents.weights_io import save_policy
 
     from .rl_training import evaluate_model
 
@@ -309,6 +314,7 @@ def train_from_args(args: Any, command: str | None = None) -> dict[str, Any]:
     """``train`` from the parsed ``quad-formation train-rl --backend rllib`` options (``None`` = default)."""
     names = {"scenario": "scenario", "action_mode": "action_mode", "steps": "total_steps", "seed": "seed",
              "lr": "learning_rate", "log_std_init": "log_std_init", "num_env_runners": "num_env_runners",
+             "envs_per_runner": "envs_per_runner",
              "checkpoint_every": "checkpoint_every"}
     given = {f: getattr(args, o) for o, f in names.items() if getattr(args, o, None) is not None}
     if getattr(args, "algorithm", None) not in (None, "ppo"):

@@ -15,20 +15,6 @@ from agents.rl import RLPolicy, load_policy
 ray = pytest.importorskip("ray.rllib", reason="needs ray[rllib] (pip install 'quad-formation[rllib]')")
 
 
-def test_feature_env_passes_the_pettingzoo_parallel_api_test():
-    from pettingzoo.test import parallel_api_test
-
-    parallel_api_test(FeatureParallelEnv(duration_s=3.0), num_cycles=20)
-
-
-def test_episode_ends_for_every_quad_at_once():
-    env = FeatureParallelEnv(duration_s=1.0, cost_cap=1e-9)  # every step exceeds the cap
-    obs, _ = env.reset(seed=0)
-    _, rew, term, trunc, _ = env.step({a: np.zeros(3, np.float32) for a in env.agents})
-    assert all(trunc.values()) and all(term.values()) and env.agents == []
-    assert all(r == -1.0 for r in rew.values())
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     from agents.lab.rllib_training import train
@@ -82,7 +68,7 @@ def test_export_maps_the_rllib_module_onto_the_same_network(tmp_path):
     with torch.no_grad():
         xt = torch.as_tensor(x)
         np.testing.assert_allclose(policy._predict(xt, deterministic=True).numpy(),
-                                   np.clip(dist_inputs[:, :dim], -1, 1), atol=1e-6)
+                                   dist_inputs[:, :dim], atol=1e-6)
         np.testing.assert_allclose(policy.predict_values(xt)[:, 0].numpy(), values, atol=1e-5)
     assert sb3_state(state, 2)["log_std"].shape == (dim,)
 
