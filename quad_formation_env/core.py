@@ -335,11 +335,25 @@ class SwarmCore:
         self._was_reset = np.zeros(m, dtype=bool)
         self._alive_next, self._clipped_actions = np.zeros((m, n), dtype=bool), np.zeros_like(self.prev_actions)
         self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
-        c, sw, out, mask = self._consts, self._swarms, self._outputs(), np.ones(m, dtype=bool)
+        self._bind_kernels()
+
+    _ENTRY_POINTS = ("_step_kernel", "_observe", "_reset")
+
+    def _bind_kernels(self) -> None:
+        """The compiled entry points of the step, observe and reset kernels for this core's types."""
+        c, sw, out, mask = self._consts, self._swarms, self._outputs(), np.ones(self.batch_size, dtype=bool)
         self._step_kernel = entry_point(_step_parallel if self._parallel else _step_serial, c, sw, self.prev_actions,
                                         out)
         self._observe = entry_point(_observe_kernel, c, sw, mask, out)
         self._reset = entry_point(_reset_kernel, c, sw, mask, self.states)
+
+    def __getstate__(self) -> dict:
+        """Picklable (process pools, Ray, SuperSuit copy envs): compiled entry points are rebound on load."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._ENTRY_POINTS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_kernels()
 
     # ------------------------------------------------------------ reset / observe
 
