@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .state import POSITION, STATE_DIM, VELOCITY, Y, Z
+from .state import POSITION, STATE_DIM, VELOCITY, XDOT, YDOT, ZDOT, X, Y, Z
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -177,8 +177,8 @@ def write_obs_nb(states, i, ref_pos, ref_vel, ref_acc, preview, att_ref, offsets
     s = states[i]
     for j in range(STATE_DIM):
         o[st[0] + j] = _f32(s[j], bound)
-    pos = (s[0], s[Y], s[Z])
-    vel = (s[1], s[3], s[5])
+    pos = (s[X], s[Y], s[Z])
+    vel = (s[XDOT], s[YDOT], s[ZDOT])
     for c in range(3):
         o[st[1] + c] = _f32(ref_pos[c], bound)
         o[st[2] + c] = _f32(ref_vel[c], bound)
@@ -193,14 +193,14 @@ def write_obs_nb(states, i, ref_pos, ref_vel, ref_acc, preview, att_ref, offsets
     for r in range(n):
         if r == i:
             continue
-        dx, dy, dz = states[r, 0] - pos[0], states[r, Y] - pos[1], states[r, Z] - pos[2]
+        dx, dy, dz = states[r, X] - pos[0], states[r, Y] - pos[1], states[r, Z] - pos[2]
         scale = 1.0 if np.sqrt(dx * dx + dy * dy + dz * dz) <= d_com else 0.0
         o[st[7] + 3 * q] = _f32(dx * scale, bound)
         o[st[7] + 3 * q + 1] = _f32(dy * scale, bound)
         o[st[7] + 3 * q + 2] = _f32(dz * scale, bound)
-        o[st[8] + 3 * q] = _f32((states[r, 1] - vel[0]) * scale, bound)
-        o[st[8] + 3 * q + 1] = _f32((states[r, 3] - vel[1]) * scale, bound)
-        o[st[8] + 3 * q + 2] = _f32((states[r, 5] - vel[2]) * scale, bound)
+        o[st[8] + 3 * q] = _f32((states[r, XDOT] - vel[0]) * scale, bound)
+        o[st[8] + 3 * q + 1] = _f32((states[r, YDOT] - vel[1]) * scale, bound)
+        o[st[8] + 3 * q + 2] = _f32((states[r, ZDOT] - vel[2]) * scale, bound)
         o[st[9] + q] = np.float32(scale)
         q += 1
     o[st[10]] = np.float32(1.0 if i == leader else 0.0)

@@ -44,7 +44,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .state import PHI, PHIDOT, PSI, PSIDOT, RATES, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, Y, Z
+from .state import PHI, PHIDOT, PSI, PSIDOT, RATES, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, X, Y, Z
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -201,7 +201,7 @@ def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_r
     s (12,) state, ref_pos / ref_vel / att_ref (3,), action / prev_action (A,),
     inv_half_range (A,) = 2 / (high - low); writes raw (8,) columns 0-3 and
     T_VIOLATION, and counts[C_VIOLATIONS]."""
-    ep = (ref_pos[0] - s[0]) ** 2 + (ref_pos[1] - s[Y]) ** 2 + (ref_pos[2] - s[Z]) ** 2
+    ep = (ref_pos[0] - s[X]) ** 2 + (ref_pos[1] - s[Y]) ** 2 + (ref_pos[2] - s[Z]) ** 2
     ev = (ref_vel[0] - s[XDOT]) ** 2 + (ref_vel[1] - s[YDOT]) ** 2 + (ref_vel[2] - s[ZDOT]) ** 2
     ea = (att_ref[0] - s[PHI]) ** 2 + (att_ref[1] - s[THETA]) ** 2 + (att_ref[2] - s[PSI]) ** 2
     du = 0.0
