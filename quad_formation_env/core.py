@@ -25,19 +25,14 @@ over threads for large batches, see ``num_threads``):
    (``rewards.reward_terms_nb``) and the observations
    (``observations.write_obs_nb``, equal to ``build_observations``).
 
-The trajectory, its derivatives and the eq. (1) attitude reference are tabulated
-once on the control grid ``t_k = k / control_hz``, ``k = 0 .. n_steps + preview_steps``.
-The reference velocity and acceleration of every agent are the trajectory's
-(followers fly parallel to the leader's path).
+The trajectory, its derivatives and the eq. (1) attitude reference are tabulated once on
+the control grid ``t_k = k / control_hz``, ``k = 0 .. n_steps + preview_steps``; every
+agent's reference velocity and acceleration are the trajectory's. Threads: ``num_threads``
+or ``$QUAD_FORMATION_THREADS`` (``threads``); batches under ``PARALLEL_MIN_QUADS`` quads
+run on the calling thread; results never depend on it.
 
-Threads: ``num_threads`` or ``$QUAD_FORMATION_THREADS`` (``threads``); batches of fewer
-than ``PARALLEL_MIN_QUADS`` quads run on the calling thread; results never depend on it.
-
-Note for developers: numba's on-disk cache keys a kernel on its own module's source
-only, so after editing a compiled function these kernels call (``rewards``,
-``dynamics``, ``attitude``, ``disturbances``, ``observations``) the cached core kernels
-are stale until ``core.py`` changes too; ``tests/conftest.py`` drops such stale caches
-before every test run.
+Developers: numba's on-disk cache keys a kernel on its own module's source only; after
+editing a compiled function these kernels call, ``tests/conftest.py`` drops the stale caches.
 """
 
 from __future__ import annotations

@@ -12,14 +12,14 @@ error, since the policy could not fly otherwise); the policy is built from
 ``env.public_config`` and reset with the seed.
 
 **Common random numbers.** The env draws every random number from its generator seeded
-by ``reset(seed)``, in an order that does not depend on the actions (reset: initial spread,
-gust; each step: white noise for all N quads, gust kick; see ``core.SwarmCore``), so two
-policies evaluated on the same scenario and seed see the same initial state and the same
-disturbance realization as long as the control rate and episode length agree
-(``tests/integration/test_evaluation.py`` checks the generator state step by step). A
-policy that changes ``control_hz`` or ``physics_hz`` gets a different, equally
-distributed realization (the noise is drawn per physics substep); it is still **scored on
-the scenario's control grid** (4 Hz for the paper): ``compute_metrics(record,
+by ``reset(seed)`` (reset: initial spread, then one 64-bit disturbance key; the white noise
+and the gust are counter-based streams of that key indexed by physics substep, see
+``quad_formation_env.disturbances``), so two policies evaluated on the same scenario and seed
+see the same initial state and the same disturbance realization, whatever their actions,
+and also when a policy changes ``control_hz`` (same ``physics_hz``:
+``tests/unit/test_core_streams.py`` checks 4 Hz against 20 Hz bit for bit). A policy that
+changes ``physics_hz`` gets a different, equally distributed realization. Every policy is
+still **scored on the scenario's control grid** (4 Hz for the paper): ``compute_metrics(record,
 grid_hz=scenario control_hz)`` interpolates onto it.
 
 **Recording.** ``metrics.EpisodeRecorder`` reads the true states (``env.physical_state``),
