@@ -50,3 +50,17 @@ def test_everyone_crashing_ends_the_episode():
 
 def test_api():
     parallel_api_test(black_death(qf.parallel_env(max_cycles=30)), num_cycles=40)
+
+
+def test_envs_pickle_and_the_copy_steps_identically():
+    """SuperSuit's concat_vec_envs_v1 and multiprocessing copy an env by pickling it."""
+    import pickle
+
+    env = qf.parallel_env(duration_s=2.0)
+    env.reset(seed=4)
+    copy = pickle.loads(pickle.dumps(env))
+    hover = np.array([env.config.params.hover_thrust_n, 0.5, 0, 0])
+    for _ in range(3):
+        a = env.step({ag: hover for ag in env.agents})
+        b = copy.step({ag: hover for ag in copy.agents})
+        assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0]) and a[1] == b[1]
