@@ -56,12 +56,9 @@ def _strip_timing(x):
 
 
 def _results(folder: Path) -> dict:
-    """The per-policy summaries and episodes of every ``compare*.json`` in ``folder`` (no timing)."""
-    out = {}
-    for path in sorted(folder.glob("compare*.json")):
-        data = json.loads(path.read_text())
-        out[path.name] = _strip_timing({"results": data["results"], "skipped": data["skipped"]})
-    return out
+    """The per-policy summaries and episodes of ``folder/compare.json`` (no timing)."""
+    data = json.loads((folder / "compare.json").read_text())
+    return _strip_timing({"results": data["results"], "skipped": data["skipped"]})
 
 
 def _compare(args) -> dict:
