@@ -9,7 +9,11 @@ module-level function and the tasks picklable (registry names, dataclasses, arra
 - ``SerialExecutor``: in this process, one task after the other.
 - ``ProcessExecutor(workers)``: ``workers`` local processes (``forkserver`` start on Linux,
   ``spawn`` elsewhere), one task each at a time, each limited to one torch / BLAS thread so
-  that N workers use N cores. A worker that dies (SIGKILL, segfault, out of memory) is
+  that N workers use N cores. Each worker runs in a session of its own: Linux's scheduler
+  (autogroups) shares the CPU between sessions first, so workers left in the command's session
+  would share one session's slice of a busy machine (measured here at load ~6: 2 workers
+  in the command's session flew each episode 2x slower than the serial run, no gain at all),
+  while Ray's workers, in sessions of their own, got their own slices. A worker that dies (SIGKILL, segfault, out of memory) is
   replaced; the task it held is retried once on a fresh worker, and if that worker dies too
   the task is reported (``Outcome.error``) while the other tasks go on.
 - ``RayExecutor(address)``: Ray tasks on a local Ray instance (``address=None``: started
@@ -99,6 +103,8 @@ def _one_thread() -> None:
 
 def _worker_main(conn) -> None:
     """Worker loop: receive ``(index, fn, task)``, send ``(index, ok, value or error)``; ``None`` stops."""
+    if hasattr(os, "setsid"):
+        os.setsid()  # a session (hence a scheduler autogroup) of its own, as Ray's workers have
     _one_thread()
     import torch  # noqa: F401 -- imported once here, limited to one thread
 
