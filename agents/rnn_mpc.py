@@ -11,7 +11,7 @@ Online adaptation (eq. 27, Remark 3): after each control step the MPC hands the
 measured transition ``x(k-1), u(k-1) -> x(k)`` of every live agent to ``observe``;
 ``update`` then applies one step of ``agents.rnn.OnlineAdapter`` (W1, W2 of that
 agent's copy) before the DE runs, so the step-``k`` optimization predicts with weights
-that have seen ``x(k)``. ``adapt=False`` switches the law off (offline weights only).
+that have seen ``x(k)``. ``RNNMPC`` ships with the law off (``ADAPT_DEFAULT``, measured); ``adapt=True`` switches it on.
 ``reset`` returns every copy to the offline weights.
 
 ``RNNMPC`` is ``ConventionalMPC`` (same cost eqs. 11-16, DE, hierarchy, feedback
@@ -38,6 +38,14 @@ from .predictors import Predictor, check_batch, check_subsystem
 from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
 from .weights_io import load_weights
 
+ADAPT_DEFAULT = False
+"""RNN-DE-MPC ships with the online law (eq. 27) **off**. Measured on the tuning seeds 100-103 (paper
+scenario, default "builtin" hierarchy, the law with 8-period error averaging and a 2-sigma dead-zone,
+``AdaptConfig()``): IAE 1.203 (on) vs 1.204 (off) with the paper preset's plant effects, 1.213 vs 1.187
+at effects x2 (off better on 3 of 4 seeds). The plain discretized law (no averaging, no dead-zone) was
+worse everywhere (previous MPC defaults, seeds 100-107: 1.123 vs 0.986 at x1, 1.302 vs 1.205 at x2): the
+one-step error it learns from is mostly white noise. DESIGN section 7: it ships enabled only if it
+measurably helps; it does not. ``adapt=True`` switches it on."""
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """Where the shipped RNN weights live (``rnn_<subsystem>.safetensors`` + ``.json``)."""
 
@@ -224,21 +232,23 @@ class RNNMPC(ConventionalMPC):
         predictor: a ready ``Predictor``; default ``RNNPredictor.from_dir(config,
             weights_dir, adapt, adapt_config)``.
         weights_dir: folder with ``rnn_*.safetensors/json`` (default: ``agents/weights``).
-        adapt: online adaptation eq. (27) on (default) or off.
+        adapt: online adaptation eq. (27) on, or off (the default, ``ADAPT_DEFAULT``).
         adapt_config: ``AdaptConfig`` of the online law.
     """
 
     name = "rnn_mpc"
 
     def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None, predictor: Predictor | None = None,
-                 weights_dir: str | Path | None = None, adapt: bool = True, adapt_config: AdaptConfig | None = None,
+                 weights_dir: str | Path | None = None, adapt: bool | None = None,
+                 adapt_config: AdaptConfig | None = None,
                  hierarchy: str | None = None, **overrides: Any) -> None:
         if hierarchy is None and mpc_config is None:
             hierarchy = self.default_hierarchy
         settings = resolve_settings(mpc_config, hierarchy, overrides)
         if predictor is None:
             periods = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
-            predictor = RNNPredictor.from_dir(config, weights_dir, adapt, adapt_config, periods=periods)
+            predictor = RNNPredictor.from_dir(config, weights_dir, ADAPT_DEFAULT if adapt is None else bool(adapt),
+                                              adapt_config, periods=periods)
         super().__init__(config, settings, predictor)
 
 

@@ -47,6 +47,8 @@ OPEN_HORIZON = 3
 OUTPUT_NAMES = {"translational": ("x", "y", "z"), "rotational": ("phi", "theta", "psi")}
 OUTPUT_UNITS = {"translational": "m", "rotational": "rad"}
 FNN_SEED = 0
+TRACE_STEPS = 160
+"""Fig. 9 traces: the first 40 s of the first test episode."""
 MODELS = ("RNN", "RNN+online", "FNN", "nominal", "oracle")
 CHECKED = ("RNN", "RNN+online", "FNN")
 """Learned models held to ``checks`` (must not beat the oracle or the floor beyond the sampling error)."""
@@ -195,7 +197,8 @@ def fig9_report(out_dir: str | Path, weights_dir: str | Path | None = None, data
         result["checks"][sub] = {m: _checks(rm[m], rm["oracle"], result["floor"][sub], err) for m in CHECKED}
         plant = ident.plant_predictor(sub, params, effects, n_substeps=n_sub)
         result["gains"][sub] = {m: ident.step_gains(f, plant, sub) for m, f in fns.items()}
-        traces[sub] = {"measured": s_te[0, 3 : 3 + x0.shape[1]], **{m: p[0, :, 2] for m, p in preds.items()}}
+        n_show = min(x0.shape[1], TRACE_STEPS)
+        traces[sub] = {"measured": s_te[0, 3 : 3 + n_show], **{m: p[0, :n_show, 2] for m, p in preds.items()}}
     result["table_markdown"] = table_markdown(result)
     result["gains_markdown"] = gains_markdown(result["gains"])
     files = [out / "fig9_table.md", out / "fig9_report.json"]
@@ -290,7 +293,7 @@ def _plot(traces, result, path: Path) -> Path:
             ax.bar(x + w * (j - (len(MODELS) - 1) / 2), ratio, w, label=m, color=_STYLE[m][0])
         ax.axhline(1.0, color="k", lw=1, ls="--", label="noise floor")
         ax.set_xticks(x, [f"{n}\n{k}" for k in keys for n in OUTPUT_NAMES[sub]], fontsize=7)
-        ax.set_ylim(0.8, None)
+        ax.set_ylim(0.5, None)
         ax.set_title(f"{sub}: RMSE / noise floor")
     axes[2, 0].legend(fontsize=7)
     ax = axes[2, 2]

@@ -67,8 +67,8 @@ def test_rnn_mpc_is_a_conventional_mpc_with_the_rnn_predictor():
     env, mpc = _env_and_mpc(RNNMPC)
     assert isinstance(mpc, ConventionalMPC) and isinstance(mpc.predictor, RNNPredictor)
     assert isinstance(mpc.predictor, Predictor) and not hasattr(mpc.predictor, "compiled_params")
-    assert mpc.name == "rnn_mpc" and mpc.predictor.adapt
-    assert not RNNMPC(env.public_config, adapt=False).predictor.adapt
+    assert mpc.name == "rnn_mpc" and not mpc.predictor.adapt  # ADAPT_DEFAULT: measured not to help
+    assert RNNMPC(env.public_config, adapt=True).predictor.adapt
 
 
 def test_fast_inference_in_the_optimizer_matches_torch():
