@@ -10,7 +10,7 @@ It reads the JSON files that the runs of ``RUNS`` write (``--run`` runs them fir
 
     quad-formation compare --seeds 0-9          -> results/compare/compare.json, compare_hierarchy.json
     quad-formation compare --policies pid,mpc_paper,rnn_mpc_paper --seeds 0-9 -> results/compare_paper/
-    quad-formation compare --policies pid_fast,pid_rate_limited,mpc_fast,mpc_fast_rate_limited --seeds 0-9
+    quad-formation compare --policies pid_rate_limited,mpc_fast_rate_limited --seeds 0-9
                                                 -> results/rate_limits/
     python scripts/sweep_mpc_weights.py         -> results/weight_sweep/weight_sweep.json
     quad-formation sweep                        -> results/sweep/sweep.json        (+ sweep_iae.png)
@@ -44,10 +44,10 @@ from agents.lab.weight_sweep import weight_table
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_SEEDS = "0-9"
-RATE_LIMIT_POLICIES = "pid_fast,pid_rate_limited,mpc_fast,mpc_fast_rate_limited"
+RATE_LIMIT_POLICIES = "pid_rate_limited,mpc_fast_rate_limited"
 PAPER_POLICIES = "pid,mpc_paper,rnn_mpc_paper"
 RUNS = {
-    "compare": ("results/compare", "compare.json", ["compare", "--seeds", EVAL_SEEDS, "--fig9"]),
+    "compare": ("results/compare", "compare.json", ["compare", "--seeds", EVAL_SEEDS]),
     "compare_paper": ("results/compare_paper", "compare.json",
                       ["compare", "--policies", PAPER_POLICIES, "--seeds", EVAL_SEEDS, "--no-plots"]),
     "rate_limits": ("results/rate_limits", "compare.json",
@@ -179,7 +179,8 @@ def rate_limit_section(data: dict, t: Target) -> list[str]:
             "Eqs. (12b)/(15) constrain the rotational outputs (angles) only (`rate_limits=\"angles\"`, the default); "
             "`mpc_fast_rate_limited` also S-penalizes predicted Euler rates beyond Table 2's 1 rad/s "
             "(`rate_limits=\"table2\"`); `pid_rate_limited` clamps its attitude PD's rate setpoint to 1 rad/s. "
-            f"All over a 20 Hz rotational loop, seeds {seed_text(data['seeds'])}.", "", hierarchy_table(data), "",
+            f"All over a 20 Hz rotational loop, seeds {seed_text(data['seeds'])}; the angles-only MPC and the "
+            "unclamped PID are in table 1b (same seeds).", "", hierarchy_table(data), "",
             f"Episodes took {data['wall_s']:.0f} s in all.", ""]
 
 
