@@ -4,10 +4,14 @@
 command prints a markdown table, writes ``<kind>.json`` (read by
 ``scripts/make_results.py``), ``<kind>_table.md`` and figures into ``--out``:
 
-- ``quad-formation compare`` (default: PID, MPC, RNN-DE-MPC, PPO on the paper scenario,
-  seeds 0,1, ``results/compare``): the metrics table, per-seed records and summaries
-  (``EvaluationResult.save``), Figs. 11-14 per controller and their overlay for the first
-  seed, and Fig. 9 (``--fig9`` computes it; otherwise a current one in ``--out`` is reused).
+- ``quad-formation compare`` (paper scenario, seeds 0,1, ``results/compare``): without ``--policies``
+  two tables, ``compare.json`` (``INNER_LOOP_POLICIES``: PID, MPC, RNN-DE-MPC, PPO over the same
+  built-in attitude loop) and ``compare_hierarchy.json`` (``--hierarchy fast``: the MPCs over a
+  20 Hz rotational DE-MPC vs a PID with a 20 Hz attitude loop; ``paper``: the literal 4 Hz
+  hierarchy vs the 4 Hz PID), each row with its loops and rates, the paired IAE ratio to the PID
+  and the violations; with ``--policies`` one table of those. Per-seed records and summaries
+  (``EvaluationResult.save``), Figs. 11-14 per controller of the first table and their overlay for
+  the first seed, and Fig. 9 (``--fig9`` computes it; otherwise a current one in ``--out`` is reused).
 - ``quad-formation sweep`` (PID, MPC, RNN-DE-MPC; scales 0,0.5,1,1.5,2; seeds 0-2; ``results/sweep``):
   IAE table and ``sweep_iae.png``.
 - ``quad-formation generalize`` (``GENERALIZATION_CASES``; seeds 0-2; ``results/generalize``): IAE table

@@ -3,8 +3,8 @@
 Three experiments over ``agents.lab.evaluation.evaluate`` (common random numbers: every
 policy sees the same initial spread and disturbance realization for a given seed):
 
-- ``compare``: several policies on one scenario (default: the paper's, with PID,
-  conventional MPC, RNN-DE-MPC and PPO), as in the paper's Table 4 and Figs. 11-14.
+- ``compare``: several policies on one scenario (the paper's by default), as in the paper's
+  Table 4 and Figs. 11-14.
 - ``mismatch_sweep``: the paper scenario with the plant effects scaled,
   ``PlantEffects.paper().scaled(k)`` for k in ``DEFAULT_SCALES`` (k = 0: the plant equals
   the nominal model, so conventional MPC has a perfect model).
@@ -19,12 +19,18 @@ the tables and the JSON. ``Study.to_dict()`` is the JSON that ``scripts/make_res
 reads; the table and plot functions take that dict, so the docs are generated from the
 saved runs. The JSON also records the package versions and the machine (``environment_info``).
 
-Default sizes. Measured on the shared 2-core machine (1-minute load about 7): one 50 s
-paper episode (200 control steps) costs about 19 s with the conventional MPC (~95 ms per
-step), 30 s with RNN-DE-MPC (~145 ms), 1 s with PID or PPO, so one seed of the four costs
-about 50 s; ``compare`` defaults to 2 seeds (``COMPARE_SEEDS``: about 100 s of flight plus
-figures and start-up, within 3 minutes). The sweep and the generalization run default to 3
-seeds (``DEFAULT_SEEDS``; 10-20 minutes each) and are meant for ``nice`` background runs.
+- ``compare_tables``: ``compare``'s default, two tables: ``INNER_LOOP_POLICIES`` over the same
+  built-in inner loop, then ``HIERARCHY_POLICIES[hierarchy]``, the full hierarchy against a PID
+  whose attitude loop runs at the same rate (``agents.lab.tables.hierarchy_table``: loops and
+  rates, IAE, the IAE ratio paired by seed with a 95 % interval, violations beside it).
+
+Default sizes. Measured on the shared 2-core machine at a 1-minute load of about 10 (issue 11,
+``quad-formation compare --seeds 0-9``): 170 s of episodes for the first table (40 episodes: the
+built-in-loop MPCs ~5 s each, the PID and PPO ~1 s) and 346 s for the second (30 episodes: the
+20 Hz hierarchies ~15 s each), 549 s in all with figures; ``compare`` therefore defaults to 2 seeds
+(``COMPARE_SEEDS``: about 105 s of episodes plus start-up and figures, within 3 minutes at that
+load). The sweep and the generalization run default to 3 seeds (``DEFAULT_SEEDS``) and are meant
+for ``nice`` background runs.
 Fig. 9 (``prediction_figure``) trains a feed-forward baseline, 1-3 minutes here, so
 ``compare`` computes it only when asked (``--fig9``) and otherwise reuses a current one.
 
