@@ -107,6 +107,8 @@ class Target:
     figs: Path
     rel: str
     made: list[str]
+    runs: dict | None = None
+    """Every run's data (for sections that refer to another run)."""
 
     def figure(self, src_name: str, name: str, alt: str) -> str | None:
         """Copy ``folder/src_name`` to ``figs/name``; the markdown image, or None when missing."""
@@ -157,8 +159,8 @@ def compare_section(data: dict, t: Target) -> list[str]:
         elif name.endswith(".png"):
             img = t.figure(name, name, "Fig. 9 prediction comparison")
             out += [img, ""] if img else []
-    if not any(p in res for p in ("mpc_paper", "rnn_mpc_paper")):
-        out += [*table4(data), ""]
+    if not any(p in res for p in ("mpc_paper", "rnn_mpc_paper")) and not (t.runs or {}).get("compare_paper"):
+        out += [*table4(data), ""]  # otherwise section 2 has it, for the literal hierarchy
     return out
 
 
@@ -238,8 +240,9 @@ def table4(data: dict) -> list[str]:
                            else "not significant at this number of seeds (more with `--seeds`)."))
     if "pid" in res and ours:
         pid = float(res["pid"]["summary"]["iae"]["mean"])
-        worse = [label(p) for p, v in ours.items() if v >= pid]
-        better = [label(p) for p, v in ours.items() if v < pid]
+        name = {p: label(f"{p}_paper" if literal else p) for p in ours}
+        worse = [name[p] for p, v in ours.items() if v >= pid]
+        better = [name[p] for p, v in ours.items() if v < pid]
         parts = [f"lower than {' and '.join(worse)}"] if worse else []
         parts += [f"higher than {' and '.join(better)}"] if better else []
         rows += ["", f"The PID reference has IAE {mean_std(res['pid'], 'iae')}: {'; '.join(parts)}."]
@@ -248,7 +251,7 @@ def table4(data: dict) -> list[str]:
 
 def sweep_section(data: dict, t: Target) -> list[str]:
     s = data["settings"]
-    out = ["## 2. Model mismatch sweep", "",
+    out = ["## 5. Model mismatch sweep", "",
            f"Scenario `{s['scenario']}` with the plant effects `PlantEffects.paper().scaled(k)`, k in "
            f"{', '.join(fmt(k) for k in s['scales'])} (k = 0: the plant is the nominal model, so the "
            f"conventional MPC's model is exact; k = 1: the paper preset), seeds {seed_text(data['seeds'])}. "
@@ -260,7 +263,7 @@ def sweep_section(data: dict, t: Target) -> list[str]:
 
 def generalize_section(data: dict, t: Target) -> list[str]:
     rows = [f"| {c['label']} | `{c['scenario']}` | {_overrides(c['overrides'])} |" for c in data["cases"]]
-    out = ["## 3. Generalization", "",
+    out = ["## 6. Generalization", "",
            "Scenarios the RNN (trained on PID flights to random step references) and PPO (trained on the paper "
            f"scenario with 5 quads) were not made for; the paper scenario is the reference. Seeds "
            f"{seed_text(data['seeds'])}, IAE mean ± std; `n/a` = the controller cannot fly that case (reason "
@@ -336,7 +339,7 @@ def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
             lines += [f"## {TITLES[kind]}", "", f"Not run yet: `{command(kind)}` writes `{RUNS[kind][1]}` into "
                       f"`{where}`.", ""]
         else:
-            lines += fn(runs[kind], Target(folders[kind], figs, rel, made))
+            lines += fn(runs[kind], Target(folders[kind], figs, rel, made, runs))
     lines += provenance(runs)
     for old in figs.glob("*.png"):  # stale figures of this page only (others share the folder)
         if old.name.startswith(OWN_PREFIXES) and old.name not in made:

@@ -132,5 +132,5 @@ def hierarchy_table(data: dict[str, Any], case: str | None = None) -> str:
                      _done(res)])
     head = ["controller", "loops (rates)", "IAE (eq. 48)", f"IAE / {label(ref_name)} (paired, 95 % CI)",
             "Table 2 violations (share of rate samples)", "formation RMSE [m]", "min. distance [m]", "collisions",
-            "crashes", "control ms / 0.25 s", "completed"]
+            "crashes", "control ms / 0.25 s (wall, at the run's load)", "completed"]
     return _md(head, rows) + _skip_notes(data, [case])
