@@ -47,6 +47,16 @@ splits 8 / 2 / 2, 95.3 % of the samples inside Table 2, no episode rejected, a 0
 about 6 s of CPU; nominal one-step RMSE 0.367 (trapezoid) vs 0.377 (start of step) vs
 0.450 (commanded), mostly the white noise itself.
 
+**The identification set** (``DataConfig.dithered()``, ``generate-data`` default, written to
+``data/pid_dithered.npz``; issue 12): the same PID (``excitation.DitheredPID``) plus a PRBS-like
+dither at 20 % of range on thrust, tilt set points and torques, drawn from its own generator
+(independent of the noise), tilts up to the MPC's 0.6 rad, noise at 0.5 / 1 / 1.5 x the paper's
+(``noise_scale (E,)``), and open-loop segments (``open_loop (E, T)``: 3 periods every 3 s from a calm
+state) whose inputs do not react to the noise inside them; ``dither (E, T, 6)`` holds the dither
+applied. 24 x 100 s, splits 16 / 4 / 4, ~82 % of the samples inside Table 2, 10.5 % open loop, no
+episode redrawn, ~15 s of CPU. The plain set (``--preset plain``, ``data/pid_steps.npz``) stays for
+comparison.
+
 Determinism: everything follows from ``seed`` through ``numpy.random.SeedSequence``; the
 same seed and configuration give bit-identical arrays and the same ``content_sha256``
 (a hash of the array names, dtypes, shapes and bytes, independent of zip timestamps).
@@ -66,17 +76,17 @@ from typing import Any
 
 import numpy as np
 
-from agents.pid import GAIN_SETS, CascadedPID, attitude_pid
+from agents.pid import CascadedPID
 from quad_formation_env import dynamics
 from quad_formation_env.config import make_config
-from quad_formation_env.dynamics import tilt_from_translational
 from quad_formation_env.formation import Formation
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 from quad_formation_env.params import Disturbance
 from quad_formation_env.rewards import violation_count
-from quad_formation_env.state import ATTITUDE, RATES, ROTATIONAL, TRANSLATIONAL, U1
+from quad_formation_env.state import ATTITUDE, ROTATIONAL, TRANSLATIONAL, U1
 
 from .evaluation import jsonable, progress_bar, run_episode
+from .excitation import DitheredPID
 
 Vec3 = tuple[float, float, float]
 SPLITS = ("train", "val", "test")
@@ -230,92 +240,6 @@ def split_assignment(n: int, fractions: tuple[float, float, float], rng: np.rand
     n_train = max(n - n_val - n_test, 0)
     labels = np.array(["train"] * n_train + ["val"] * n_val + ["test"] * n_test)[:n]
     return labels[rng.permutation(n)]
-
-
-OPEN_START_TILT_RAD = 0.4
-OPEN_START_RATE_RADPS = 0.8
-"""An open-loop segment starts only if |phi|, |theta| and every rate are within these at its first sample."""
-OPEN_ABORT_TILT_RAD = 0.9
-"""A segment ends early (the PID takes over) once |phi| or |theta| exceeds this."""
-ATTITUDE_RATE_IDX = [*ATTITUDE, *RATES]
-"""State columns read by the open-loop rule: angles then rates."""
-
-
-class DitheredPID(CascadedPID):
-    """``CascadedPID`` plus noise-independent excitation, for identification data (DESIGN section 7).
-
-    Per control period a random-telegraph (PRBS-like) level ``+-1`` per channel, each held
-    ``U{1..dither_max_hold}`` periods, scaled by ``amplitudes`` ``(6,)`` = ``[U1 N, phi_c rad,
-    theta_c rad, U2, U3, U4 N m]``, is added to the thrust, to the tilt set points (clipped to the
-    tilt cap) and to the torques. Every ``open_loop_every`` periods an open-loop segment of
-    ``open_loop_periods`` starts if the attitude is calm (``OPEN_START_*``): the PID acts in its
-    first period, then U1 is held, the torques are zero (integrators frozen) and only the dither
-    varies; past ``OPEN_ABORT_TILT_RAD`` the PID takes over again. The dither comes from its own
-    generator (``dither_seed``), never from the env's noise stream. ``log`` holds, per step,
-    the dither applied ``(6,)`` and whether the step is inside an open-loop segment.
-    """
-
-    name = "pid_dithered"
-
-    def __init__(self, config, data: DataConfig, dither_seed: int) -> None:
-        pos = GAIN_SETS[data.gains].position
-        if data.max_tilt_rad is not None:
-            pos = dataclasses.replace(pos, max_tilt_rad=data.max_tilt_rad)
-        self.data, self.dither_seed = data, int(dither_seed)
-        f, lim, p = data.dither_fraction, config.limits, config.params
-        inertia = np.array([p.ixx / p.arm_m, p.iyy / p.arm_m, p.izz])  # torque per unit angular acceleration
-        self.amplitudes = f * np.array([0.5 * p.mass_kg * p.gravity_mps2, pos.max_tilt_rad, pos.max_tilt_rad,
-                                        *(inertia * lim.rate_radps / config.control_dt_s)])
-        if data.dither == "none":
-            self.amplitudes[:] = 0.0
-        super().__init__(config, gains=data.gains, position_gains=pos)
-
-    def reset(self, seed: int | None = None) -> None:
-        super().reset(seed)
-        self._rng = np.random.default_rng(self.dither_seed)
-        self._level, self._left = np.zeros(6), np.zeros(6, dtype=int)
-        self._k, self._held_u1, self._open = 0, None, False
-        self.log: dict[str, list] = {"dither": [], "open_loop": []}
-
-    def _dither(self) -> np.ndarray:
-        signs = self._rng.choice((-1.0, 1.0), 6)  # drawn every step: the stream does not depend on the holds
-        holds = self._rng.integers(1, self.data.dither_max_hold + 1, 6)
-        fresh = self._left <= 0
-        self._level = np.where(fresh, signs, self._level)
-        self._left = np.where(fresh, holds, self._left) - 1
-        return self._level * self.amplitudes
-
-    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        d = self._dither()
-        every, n_open = self.data.open_loop_every, self.data.open_loop_periods
-        phase = self._k % every if every else -1
-        self._k += 1
-        obs, live = self.stack_observations(observations, self.config.agents)
-        if not live:
-            return {}
-        att = obs[:, self._slices["state"]][:, ATTITUDE_RATE_IDX]
-        if phase == 0 and self._k > every:  # start only from a calm state (a choice on x(k0): no bias)
-            self._open = bool(np.all(np.abs(att[:, :2]) <= OPEN_START_TILT_RAD)
-                              and np.all(np.abs(att[:, 3:]) <= OPEN_START_RATE_RADPS))
-        elif phase < 0 or phase >= n_open or np.any(np.abs(att[:, :2]) > OPEN_ABORT_TILT_RAD):
-            self._open = False
-        if self._open and phase > 0:
-            u1, torques = self._held_u1, np.zeros((len(live), 3))
-        else:
-            obs, u_trans, live, idx = self._outer(observations)
-            state = self._part(obs, "state")
-            psi_r = self._part(obs, "attitude_ref")[:, 2]
-            cap = self.position_gains.max_tilt_rad
-            phi_c, theta_c = tilt_from_translational(u_trans[:, 1], u_trans[:, 2], psi_r)
-            cmd = np.column_stack([np.clip(phi_c + d[1], -cap, cap), np.clip(theta_c + d[2], -cap, cap), psi_r])
-            torques, self.attitude_integral[idx] = attitude_pid(state, cmd, self.attitude_integral[idx],
-                                                                self.attitude_gains, self.config)
-            u1 = u_trans[:, 0]
-            self._held_u1 = u1
-        self.log["dither"].append(d.copy())
-        self.log["open_loop"].append(self._open)
-        lim = self.config.limits
-        return self._pack(live, np.column_stack([u1 + d[0], torques + d[3:]]), lim.u_low, lim.u_high)
 
 
 def _episode_config(cfg: DataConfig, steps: RandomSteps, psi_ref: float, start_m: np.ndarray, noise_scale: float):
