@@ -153,6 +153,12 @@ class ProcessExecutor:
                                               *sorted({v.split(":")[0] for v in POLICIES.values()})])
         self._pool: list[_Worker] = []
 
+    def start(self) -> ProcessExecutor:
+        """Start every worker now (they import torch and the controllers while the caller sets up)."""
+        while len(self._pool) < self.workers:
+            self._pool.append(self._spawn())
+        return self
+
     def _spawn(self) -> _Worker:
         saved = {v: os.environ.get(v) for v in THREAD_VARS}
         try:
@@ -307,13 +313,14 @@ Executor = SerialExecutor | ProcessExecutor | RayExecutor
 
 def make_executor(workers: int | None = None, ray: bool = False, ray_address: str | None = None) -> Executor:
     """``RayExecutor`` if ``ray`` or ``ray_address`` (``workers`` CPUs for a local instance),
-    else ``ProcessExecutor(workers)``, or ``SerialExecutor`` for one worker (``None``: all cores)."""
+    else ``ProcessExecutor(workers)`` with its workers started, or ``SerialExecutor`` for one
+    worker (``None``: all cores)."""
     if ray or ray_address:
         return RayExecutor(ray_address, num_cpus=workers)
     n = default_workers() if workers is None else int(workers)
     if n < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    return SerialExecutor() if n == 1 else ProcessExecutor(n)
+    return SerialExecutor() if n == 1 else ProcessExecutor(n).start()
 
 
 __all__ = ["Outcome", "SerialExecutor", "ProcessExecutor", "RayExecutor", "make_executor", "MissingExtraError",
