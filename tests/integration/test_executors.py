@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -163,16 +162,12 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_summary(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     full, killed = tmp_path / "full", tmp_path / "killed"
     subprocess.run(_evaluate_cmd(full, "--workers", "1"), check=True, env=env, capture_output=True, timeout=600)
-    proc = subprocess.Popen(_evaluate_cmd(killed, "--workers", "2"), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
-    episodes = killed / "episodes"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and len(list(episodes.glob("*.json"))) < 3:
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)  # the run and its workers, no clean-up
-    proc.wait()
-    done = len(list(episodes.glob("*.json")))
-    assert 3 <= done < 8, f"the run should be killed mid-way, it had {done} of 8 episodes"
+    killer = [sys.executable, str(Path(__file__).with_name("killed_run.py")), "3"]
+    proc = subprocess.run(killer + _evaluate_cmd(killed, "--workers", "2")[3:], env=env, capture_output=True,
+                          start_new_session=True, timeout=600)  # own process group: the kill spares pytest
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    done = len(list((killed / "episodes").glob("*.json")))
+    assert done == 3, f"the run should be killed after its 3rd episode, it had {done} of 8"
     assert not (killed / "pid_paper_summary.json").exists()
     res = subprocess.run(_evaluate_cmd(killed, "--workers", "2", "--resume"), check=True, env=env,
                          capture_output=True, text=True, timeout=600)
