@@ -328,6 +328,7 @@ class SwarmCore:
         self._swarms = Swarms(self.states, self.step_count, self.alive, self.prev_actions, self.keys, self._gust)
         self.rngs: list[np.random.Generator | None] = [None] * m
         self._was_reset = np.zeros(m, dtype=bool)
+        self._all_reset = False
         self._alive_next, self._clipped_actions = np.zeros((m, n), dtype=bool), np.zeros_like(self.prev_actions)
         self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
         self._bind_kernels()
@@ -375,6 +376,7 @@ class SwarmCore:
             self.rngs[m] = rng
         self._reset(self._consts, self._swarms, mask, spread)
         self._was_reset |= mask
+        self._all_reset = bool(self._was_reset.all())
         return self.observe(mask)
 
     def observe(self, mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -409,7 +411,7 @@ class SwarmCore:
             RuntimeError: a swarm was never reset. ValueError: bad shape, non-numeric, or a
             non-finite action of a live quad (nothing changes).
         """
-        if not self._was_reset.all():
+        if not self._all_reset:
             never = np.flatnonzero(~self._was_reset).tolist()
             raise RuntimeError(f"swarm(s) {never} were never reset; call reset() first")
         shape = (self.batch_size, self.n_quads, self.action_dim)
@@ -420,7 +422,7 @@ class SwarmCore:
         if acts.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got {acts.shape}")
         live = self.alive.copy()
-        if not np.isfinite(acts).all():
+        if not np.isfinite(acts.sum()):  # one reduction; a finite sum means every action is finite
             self._check_finite(acts, live)
         out = self._outputs()
         if self._parallel:

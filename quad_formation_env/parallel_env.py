@@ -285,14 +285,14 @@ class QuadFormationParallelEnv(ParallelEnv):
         infos = {}
         for k, (a, i) in enumerate(zip(live, idx, strict=True)):
             c = counts[i]
-            info = dict(zip(INFO_REWARD_KEYS, terms[i], strict=True))
-            info.update({
+            infos[a] = info = {
                 "applied_action": applied[i], "action_clipped": clipped[i] or (norm_clipped is not None
                                                                                and norm_clipped[k]),
                 "collisions": c[0], "comm_losses": c[1], "violations": c[2], "crash_reason": reasons[i],
                 "time_s": t, "ref_position": refp[i], "path_position": path[i], "attitude_ref": att[i],
-            })
-            infos[a] = info
+            }
+            for key, value in zip(INFO_REWARD_KEYS, terms[i]):
+                info[key] = value
         if n_live == self._n:
             observations = dict(zip(live, obs, strict=True))
             rewards = dict(zip(live, rew, strict=True))
