@@ -54,6 +54,7 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Subcommand] | Non
     """Parse ``argv`` (default: ``sys.argv[1:]``), run the subcommand, return its exit code."""
     parser = build_parser(commands)
     args = parser.parse_args(argv)
+    args._command_line = shlex.join(["quad-formation", *(sys.argv[1:] if argv is None else argv)])
     cmd: Subcommand = args._cmd
     out = getattr(args, "out", None) if cmd.output else None
     try:
@@ -69,8 +70,7 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Subcommand] | Non
         print(f"quad-formation {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 1
     if before is not None:
-        line = shlex.join(["quad-formation", *(sys.argv[1:] if argv is None else argv)])
-        manifest.record_run(Path(out), before, line, cmd.stem(args) if cmd.stem else cmd.name)
+        manifest.record_run(Path(out), before, args._command_line, cmd.stem(args) if cmd.stem else cmd.name)
     return code
 
 

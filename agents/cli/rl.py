@@ -7,7 +7,6 @@ Both write the same weights format, which ``evaluate`` and ``compare`` run witho
 from __future__ import annotations
 
 import argparse
-import sys
 
 from .options import LoadError, Subcommand, UsageError
 
@@ -47,11 +46,8 @@ def _add_train_rl(p: argparse.ArgumentParser) -> None:
 
 
 def _run_train_rl(args: argparse.Namespace) -> int:
-    import shlex
-
     from agents.lab.executors import MissingExtraError
 
-    argv = sys.argv[sys.argv.index("train-rl"):] if "train-rl" in sys.argv else ["train-rl"]
     sb3_only = [o for o in ("swarms", "pretrain_steps", "eval_every") if getattr(args, o) is not None]
     if args.backend == "rllib" and sb3_only:
         raise UsageError(f"--{sb3_only[0].replace('_', '-')} is an sb3 option; --backend rllib does not take it")
@@ -65,7 +61,7 @@ def _run_train_rl(args: argparse.Namespace) -> int:
             import_rllib()
         else:
             from agents.lab.rl_training import train_from_args
-        train_from_args(args, command=shlex.join(["quad-formation", *argv]))
+        train_from_args(args, command=args._command_line)
     except MissingExtraError as e:
         raise LoadError(str(e)) from None
     except ValueError as e:

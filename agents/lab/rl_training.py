@@ -15,9 +15,10 @@ counts are agent-steps (one quad, one control step).
 Why this recipe: with the env's raw reward (unbounded squared errors) and a random start,
 PPO did not improve in 0.4M steps (quads that sag away get costs of 10^3-10^4 per step);
 the bounded reward made it learn, and the warm start saves the first ~1M steps. The shipped
-policy (``agents/weights/ppo_paper.json`` has the command and metrics) reached IAE 2.51 on
-the paper scenario, seeds 0-9, against the cascaded PID's 2.19 and the translational PID's
-6.93, with 54 constraint violations per episode against the PID's 466.
+policy (``agents/weights/ppo_paper.json`` has the command and metrics; 6M agent-steps, 217 s
+of ``learn()`` on one core) reached IAE 1.26 on the paper scenario, seeds 0-9, against 1.51 of
+the PID over the same built-in attitude loop (``pid_translational``), with 72 Table 2
+violations per episode against the PID's 110.
 """
 
 from __future__ import annotations

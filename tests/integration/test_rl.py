@@ -189,16 +189,17 @@ def test_train_rl_cli_smoke(tmp_path):
 
 @pytest.mark.slow
 def test_shipped_ppo_on_the_paper_scenario():
-    """The shipped policy reproduces its recorded metrics and flies safely; its IAE is within 25 %
-    of the PID's (it reached 2.51 vs 2.19: see agents/weights/ppo_paper.json)."""
+    """The shipped policy reproduces its recorded metrics, flies safely and beats the PID over the
+    same built-in inner loop in IAE and violations (issue 11; it reached 1.26 vs 1.51 with 72 vs
+    110 violations per episode: agents/weights/ppo_paper.json, docs/results.md)."""
     from agents.lab.evaluation import evaluate
 
     meta = json.loads(DEFAULT_WEIGHTS.with_suffix(".json").read_text())
     ppo = evaluate("ppo", "paper", seeds=range(10), record=False)
-    pid = evaluate("pid", "paper", seeds=range(10), record=False)
+    pid = evaluate("pid_translational", "paper", seeds=range(10), record=False)
     assert ppo.summary["iae"]["mean"] == pytest.approx(meta["evaluation"]["metrics"]["iae"], rel=1e-9)
     assert ppo.summary["crashes"]["mean"] == 0 and ppo.summary["collisions"]["mean"] == 0
-    assert ppo.summary["iae"]["mean"] <= 1.25 * pid.summary["iae"]["mean"]
+    assert ppo.summary["iae"]["mean"] <= pid.summary["iae"]["mean"]
     assert ppo.summary["violations"]["mean"] < pid.summary["violations"]["mean"]
 
 
