@@ -163,46 +163,63 @@ def run_study(kind: str, cases: Sequence[Case], policies: Sequence[str], seeds: 
     read back (``agents.lab.episodes``). A policy that cannot be built for a case is skipped
     with a ``warning:`` line through ``log`` and a reason in ``Study.skipped``; so is one with
     an episode that failed (it raised, or its worker died twice), after the other episodes ran."""
+    return run_studies([(kind, cases, policies, settings)], seeds, record, progress, log, executor, store_dir,
+                       resume)[0]
+
+
+def run_studies(plans: Sequence[tuple[str, Sequence[Case], Sequence[str], dict[str, Any] | None]],
+                seeds: Sequence[int] = DEFAULT_SEEDS, record: bool = False, progress: bool = True,
+                log: Callable[[str], None] = print, executor: Any = None, store_dir: str | Path | None = None,
+                resume: bool = True) -> list[Study]:
+    """``run_study`` of several ``(kind, cases, policies, settings)`` plans on the same seeds, as one
+    task list (one progress bar, no worker idle between the studies). Every study's ``wall_s`` is
+    the wall time of the whole run."""
     from quad_formation_env.config import make_config
 
     from .episodes import EpisodeStore, EpisodeTask, Failure, run_episodes
     from .evaluation import EvaluationResult, aggregate, resolve_policy
 
     t0 = time.perf_counter()
-    study = Study(kind, list(cases), list(policies), [int(s) for s in seeds], settings=dict(settings or {}),
-                  environment=environment_info())  # the code and versions in use when the run starts
-    study.settings["executor"] = {"name": getattr(executor, "name", "serial"),
-                                  "workers": int(getattr(executor, "workers", 1))}
-    jobs = []
-    for case in cases:
-        study.results[case.label], study.skipped[case.label] = {}, {}
-        for pol in policies:
-            reason = probe(pol, case.scenario, case.overrides)
-            if reason is None:
-                jobs.append((case, pol))
-            else:
-                _skip(study, case, pol, reason, log)
-    grid = {c.label: make_config(c.scenario, **c.overrides).control_hz for c, _ in jobs}
-    tasks = [EpisodeTask(pol, case.scenario, seed, dict(case.overrides), {}, record, grid[case.label])
-             for seed in study.seeds for case, pol in jobs]
+    studies, jobs = [], []
+    for kind, cases, policies, settings in plans:
+        study = Study(kind, list(cases), list(policies), [int(s) for s in seeds], settings=dict(settings or {}),
+                      environment=environment_info())  # the code and versions in use when the run starts
+        study.settings["executor"] = {"name": getattr(executor, "name", "serial"),
+                                      "workers": int(getattr(executor, "workers", 1))}
+        studies.append(study)
+        for case in cases:
+            study.results[case.label], study.skipped[case.label] = {}, {}
+            for pol in policies:
+                reason = probe(pol, case.scenario, case.overrides)
+                if reason is None:
+                    jobs.append((study, case, pol))
+                else:
+                    _skip(study, case, pol, reason, log)
+    hz = [make_config(c.scenario, **c.overrides).control_hz for _, c, _ in jobs]  # each job's metric grid
+    tasks = [EpisodeTask(pol, case.scenario, seed, dict(case.overrides), {}, record, f)
+             for seed in seeds for (_, case, pol), f in zip(jobs, hz, strict=True)]
     store = EpisodeStore(store_dir) if store_dir is not None else None
-    outcomes = run_episodes(tasks, executor, store, resume=resume, progress=progress, desc=kind, log=log)
+    desc = "+".join(s.kind for s in studies)
+    outcomes = run_episodes(tasks, executor, store, resume=resume, progress=progress, desc=desc, log=log)
     n = len(jobs)
-    for j, (case, pol) in enumerate(jobs):
+    for j, ((study, case, pol), f) in enumerate(zip(jobs, hz, strict=True)):
         mine = outcomes[j::n]  # this job's episodes, in seed order
         failed = [o for o in mine if isinstance(o, Failure)]
         if failed:
             _skip(study, case, pol, f"run failed: seed {failed[0].seed}: {failed[0].reason}", log)
             continue
         res = EvaluationResult(pol, case.scenario, list(study.seeds), dict(case.overrides),
-                               dict(resolve_policy(pol)[2]()), grid[case.label], list(mine))
+                               dict(resolve_policy(pol)[2]()), f, list(mine))
         res.summary = aggregate([e.metrics for e in mine])
         res.wall_s = float(sum(e.wall_s for e in mine))
         study.results[case.label][pol] = res
-    study.wall_s = time.perf_counter() - t0
-    if hasattr(os, "getloadavg"):
-        study.environment["load_average_1min_end"] = os.getloadavg()[0]
-    return study
+    wall = time.perf_counter() - t0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    for study in studies:
+        study.wall_s = wall
+        if load is not None:
+            study.environment["load_average_1min_end"] = load
+    return studies
 
 
 def _skip(study: Study, case: Case, policy: str, reason: str, log: Callable[[str], None]) -> None:
@@ -246,13 +263,15 @@ def compare_tables(hierarchy: str = "fast", scenario: str = "paper", seeds: Sequ
                    overrides: dict[str, Any] | None = None, record: bool = True, progress: bool = True,
                    log: Callable[[str], None] = print, **run: Any) -> tuple[Study, Study]:
     """``compare``'s two tables: ``INNER_LOOP_POLICIES`` (kind "compare") and the hierarchy's
-    ``HIERARCHY_POLICIES`` (kind "compare_hierarchy"), same scenario and seeds; ``run`` as for ``compare``."""
+    ``HIERARCHY_POLICIES`` (kind "compare_hierarchy"), same scenario and seeds, run as one task list
+    (``run_studies``); ``run`` as for ``compare``."""
     if hierarchy not in HIERARCHY_POLICIES:
         raise ValueError(f"unknown hierarchy {hierarchy!r}; valid: {sorted(HIERARCHY_POLICIES)}")
-    first = compare(INNER_LOOP_POLICIES, scenario, seeds, overrides, record, progress, log, **run)
-    second = compare(HIERARCHY_POLICIES[hierarchy], scenario, seeds, overrides, record, progress, log,
-                     kind="compare_hierarchy", **run)
-    first.settings["hierarchy"] = second.settings["hierarchy"] = hierarchy
+    case = Case(scenario, scenario, dict(overrides or {}))
+    plans = [(kind, [case], pols, {"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(pols),
+                                   "hierarchy": hierarchy})
+             for kind, pols in (("compare", INNER_LOOP_POLICIES), ("compare_hierarchy", HIERARCHY_POLICIES[hierarchy]))]
+    first, second = run_studies(plans, seeds, record, progress, log, **run)
     return first, second
 
 
@@ -356,4 +375,4 @@ def compare_figures(study: Study, out_dir: str | Path, dpi: int = 100) -> list[P
 
 
 __all__ = ["Case", "Study", "compare", "compare_tables", "compare_figures", "generalize", "mismatch_sweep",
-           "prediction_figure", "run_study"]
+           "prediction_figure", "run_studies", "run_study"]
