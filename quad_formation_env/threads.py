@@ -5,30 +5,50 @@ else the environment variable ``QUAD_FORMATION_THREADS``, else all of numba's th
 (``NUMBA_NUM_THREADS``, the number of cores by default). ``QUAD_FORMATION_THREADS=1`` pins
 every env to the calling thread. Results never depend on it.
 
-Threading layer: unless ``NUMBA_THREADING_LAYER`` is set, importing the package selects numba's
-``workqueue`` layer. Measured on the shared 2-core machine (load ~10, M = 256): 2 threads gave
-1.55x the 1-thread wall rate with ``workqueue`` and 0.77x with ``omp`` (its worker threads spin
-while waiting and lose their time slices to the other jobs). ``workqueue`` must not be entered
-from two Python threads at once, so ``SwarmCore`` takes ``PARALLEL_LOCK`` around its parallel
-kernel; set ``NUMBA_THREADING_LAYER=omp`` (or ``tbb``) when your own numba code runs parallel
-kernels from several threads.
+Threading layer: numba's default choice (``tbb`` if installed, else ``omp``, else
+``workqueue``), unless ``NUMBA_THREADING_LAYER`` is set. Importing the package sets
+``GOMP_SPINCOUNT=30000`` unless it is set (GNU OpenMP's idle threads spin ~0.1 ms, not its
+default ~300,000 iterations, before they sleep). Measured on the 2-core machine, ``SwarmCore.step``
+at M = 256, 2 threads against 1 (wall): idle, ``omp`` with that spin count 1.97-2.0x, with the
+default 1.86-2.0x, passive waiting 1.65-1.75x, ``workqueue`` 1.1-1.57x; with one other busy
+process, spin 20,000 1.36x, the default 0.75x (spinning threads lose their time slices),
+``workqueue`` 1.03x. ``SwarmCore`` takes ``PARALLEL_LOCK`` around its parallel kernel
+(``workqueue`` must not be entered from two Python threads at once). GNU OpenMP is not fork-safe:
+a process that forked from one that ran a parallel step must not run one itself (the project's
+process pools use ``forkserver``; single envs never run parallel kernels).
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import threading
 
 import numba
 
-if not os.environ.get("NUMBA_THREADING_LAYER") and numba.config.THREADING_LAYER == "default":
-    numba.config.THREADING_LAYER = "workqueue"
+os.environ.setdefault("GOMP_SPINCOUNT", "30000")  # read when numba first loads libgomp
 PARALLEL_LOCK = threading.Lock()
 """Held while a ``SwarmCore`` runs its parallel kernel (see the module docstring)."""
 
-PARALLEL_MIN_QUADS = 256
-"""Batches with fewer quads step on one thread: measured on the shared 2-core machine, 2 threads
-lose below ~300 quads (M = 16: 0.7x, M = 64: 1.0x, M = 256: 1.5x the 1-thread wall rate)."""
+
+def _pool_layer_available() -> bool:
+    """Whether numba will pick ``tbb`` or ``omp`` (not the slow ``workqueue``): loads that library."""
+    layer = os.environ.get("NUMBA_THREADING_LAYER") or numba.config.THREADING_LAYER
+    if layer == "workqueue":
+        return False
+    for name in ("tbbpool", "omppool") if layer in ("default", "safe", "threadsafe") else (f"{layer}pool",):
+        try:
+            importlib.import_module(f"numba.np.ufunc.{name}")
+            return True
+        except ImportError:
+            continue
+    return False
+
+
+PARALLEL_MIN_QUADS = 64 if _pool_layer_available() else 256
+"""Batches with fewer quads step on one thread. Measured on the 2-core machine (2 threads against
+1, wall): ``omp`` M = 4 (20 quads) 0.61x, M = 16 (80 quads) 1.52x, M = 64 1.79x; ``workqueue``
+M = 16 0.72x, M = 64 0.79x, M = 256 1.1-1.57x."""
 THREADS_ENV = "QUAD_FORMATION_THREADS"
 
 

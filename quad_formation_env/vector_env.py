@@ -103,9 +103,9 @@ class SwarmBatch:
         ``seed``: int s (swarm m gets s + m), a list of M seeds, or None (keep generators)."""
         m = self.num_envs
         mask = np.ones(m, bool) if mask is None else np.asarray(mask, dtype=bool).reshape(m)
-        for i, s in enumerate(self._seed_list(seed)):
-            if not mask[i]:
-                continue
+        seeds = self._seed_list(seed)
+        for i in np.flatnonzero(mask).tolist():
+            s = seeds[i]
             if s is not None:
                 self.rngs[i], _ = seeding.np_random(int(s))
                 self.seeds[i] = int(s)
