@@ -490,5 +490,5 @@ class PaperMPC(ConventionalMPC):
     default_hierarchy = "paper"
 
 
-__all__ = ["MPCConfig", "ConventionalMPC", "HierarchicalMPC", "RateLimitedHierarchicalMPC", "PaperMPC", "FALLBACKS", "TILT_LAGS", "HIERARCHIES",
-           "move_scale"]
+__all__ = ["MPCConfig", "ConventionalMPC", "HierarchicalMPC", "RateLimitedHierarchicalMPC", "PaperMPC", "FALLBACKS",
+           "TILT_LAGS", "HIERARCHIES", "move_scale"]

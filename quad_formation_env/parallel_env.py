@@ -291,7 +291,7 @@ class QuadFormationParallelEnv(ParallelEnv):
                 "collisions": c[0], "comm_losses": c[1], "violations": c[2], "crash_reason": reasons[i],
                 "time_s": t, "ref_position": refp[i], "path_position": path[i], "attitude_ref": att[i],
             }
-            for key, value in zip(INFO_REWARD_KEYS, terms[i]):
+            for key, value in zip(INFO_REWARD_KEYS, terms[i], strict=True):
                 info[key] = value
         if n_live == self._n:
             observations = dict(zip(live, obs, strict=True))

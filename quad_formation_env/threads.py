@@ -20,7 +20,6 @@ process pools use ``forkserver``; single envs never run parallel kernels).
 
 from __future__ import annotations
 
-import importlib
 import os
 import threading
 
@@ -30,25 +29,11 @@ os.environ.setdefault("GOMP_SPINCOUNT", "30000")  # read when numba first loads 
 PARALLEL_LOCK = threading.Lock()
 """Held while a ``SwarmCore`` runs its parallel kernel (see the module docstring)."""
 
-
-def _pool_layer_available() -> bool:
-    """Whether numba will pick ``tbb`` or ``omp`` (not the slow ``workqueue``): loads that library."""
-    layer = os.environ.get("NUMBA_THREADING_LAYER") or numba.config.THREADING_LAYER
-    if layer == "workqueue":
-        return False
-    for name in ("tbbpool", "omppool") if layer in ("default", "safe", "threadsafe") else (f"{layer}pool",):
-        try:
-            importlib.import_module(f"numba.np.ufunc.{name}")
-            return True
-        except ImportError:
-            continue
-    return False
-
-
-PARALLEL_MIN_QUADS = 64 if _pool_layer_available() else 256
+PARALLEL_MIN_QUADS = 256
 """Batches with fewer quads step on one thread. Measured on the 2-core machine (2 threads against
-1, wall): ``omp`` M = 4 (20 quads) 0.61x, M = 16 (80 quads) 1.52x, M = 64 1.79x; ``workqueue``
-M = 16 0.72x, M = 64 0.79x, M = 256 1.1-1.57x."""
+1, wall): ``SwarmCore.step`` with ``omp`` M = 4 (20 quads) 0.61x, M = 16 (80 quads) 1.52x, M = 64
+1.79x, but the vector env at M = 16 only 1.00x (its per-step numpy work is serial) for twice the
+CPU; ``workqueue`` M = 16 0.72x, M = 64 0.79x."""
 THREADS_ENV = "QUAD_FORMATION_THREADS"
 
 

@@ -13,9 +13,9 @@ module-level function and the tasks picklable (registry names, dataclasses, arra
   (autogroups) shares the CPU between sessions first, so workers left in the command's session
   would share one session's slice of a busy machine (measured here at load ~6: 2 workers
   in the command's session flew each episode 2x slower than the serial run, no gain at all),
-  while Ray's workers, in sessions of their own, got their own slices. A worker that dies (SIGKILL, segfault, out of memory) is
-  replaced; the task it held is retried once on a fresh worker, and if that worker dies too
-  the task is reported (``Outcome.error``) while the other tasks go on.
+  while Ray's workers, in sessions of their own, got their own slices. A worker that dies
+  (SIGKILL, segfault, out of memory) is replaced; the task it held is retried once on a fresh
+  worker, and if that worker dies too the task is reported (``Outcome.error``) while the other tasks go on.
 - ``RayExecutor(address)``: Ray tasks on a local Ray instance (``address=None``: started
   here with ``num_cpus`` CPUs) or an existing cluster (``"auto"``, ``"ray://host:10001"``,
   ``"host:6379"``). Ray retries a task whose worker died once (``max_retries=1``), then the
