@@ -77,20 +77,34 @@ def policy_metadata(algorithm: str, policy: nn.Module, features: ObservationFeat
     }
 
 
+class _NoOptimizer:
+    """Stands in for the optimizer SB3 builds with every policy: inference never steps one, and a
+    real ``torch.optim`` optimizer imports ``torch._dynamo`` (~2 s, in every worker process)."""
+
+    def __init__(self, params: Any, lr: float = 0.0, **_: Any) -> None:
+        del params, lr
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        del set_to_none
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+
 def build_policy(meta: dict[str, Any]) -> nn.Module:
-    """A fresh SB3 policy network of the architecture ``meta`` describes (random weights)."""
+    """A fresh SB3 policy network of the architecture ``meta`` describes (random weights), for
+    inference (no optimizer)."""
     feats = meta["observation"]["features"]
     obs_space = spaces.Box(-FEATURE_CLIP, FEATURE_CLIP, (int(feats["size"]),), dtype=np.float32)
     act_space = spaces.Box(-1.0, 1.0, (int(meta["action"]["dim"]),), dtype=np.float32)
     net = meta["network"]
     act_fn = ACTIVATIONS[net["activation"]]
     lr = lambda _: 0.0  # noqa: E731  (the optimizer is never used for inference)
+    common = {"net_arch": net["net_arch"], "activation_fn": act_fn, "optimizer_class": _NoOptimizer}
     if meta["algorithm"] == "ppo":
-        return ActorCriticPolicy(obs_space, act_space, lr, net_arch=net["net_arch"], activation_fn=act_fn,
-                                 ortho_init=False)
+        return ActorCriticPolicy(obs_space, act_space, lr, ortho_init=False, **common)
     if meta["algorithm"] == "sac":
-        return SACPolicy(obs_space, act_space, lr, net_arch=net["net_arch"], activation_fn=act_fn,
-                         n_critics=int(net["n_critics"]) or 2)
+        return SACPolicy(obs_space, act_space, lr, n_critics=int(net["n_critics"]) or 2, **common)
     raise ValueError(f"unknown algorithm {meta['algorithm']!r} in RL policy metadata; valid: ppo, sac")
 
 
