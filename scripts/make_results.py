@@ -8,7 +8,7 @@ Usage::
 It reads the JSON files that the runs of ``RUNS`` write (``--run`` runs them first, through
 ``agents.cli.main`` and ``scripts/sweep_mpc_weights.py``):
 
-    quad-formation compare --seeds 0-9          -> results/compare/compare.json, compare_hierarchy.json
+    quad-formation compare --seeds 0-9 --fig9   -> results/compare/compare.json, compare_hierarchy.json (+ Fig. 9)
     quad-formation compare --policies pid,mpc_paper,rnn_mpc_paper --seeds 0-9 -> results/compare_paper/
     quad-formation compare --policies pid_rate_limited,mpc_fast_rate_limited --seeds 0-9
                                                 -> results/rate_limits/
@@ -47,7 +47,7 @@ EVAL_SEEDS = "0-9"
 RATE_LIMIT_POLICIES = "pid_rate_limited,mpc_fast_rate_limited"
 PAPER_POLICIES = "pid,mpc_paper,rnn_mpc_paper"
 RUNS = {
-    "compare": ("results/compare", "compare.json", ["compare", "--seeds", EVAL_SEEDS]),
+    "compare": ("results/compare", "compare.json", ["compare", "--seeds", EVAL_SEEDS, "--fig9"]),
     "compare_paper": ("results/compare_paper", "compare.json",
                       ["compare", "--policies", PAPER_POLICIES, "--seeds", EVAL_SEEDS, "--no-plots"]),
     "rate_limits": ("results/rate_limits", "compare.json",
