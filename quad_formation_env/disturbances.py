@@ -192,7 +192,12 @@ def realize_nb(key, t0, n_sub, n_quads, dist, gust, wind, noise):
 
 
 def episode_key(rng: np.random.Generator) -> int:
-    """Draw an episode's disturbance key (one 64-bit integer) from a generator."""
+    """Draw an episode's disturbance key (one 64-bit integer) from a generator.
+
+    For PCG64 (``gymnasium.utils.seeding``'s) the raw 64-bit output is the same draw as
+    ``rng.integers(0, 2**64, dtype=np.uint64)`` (numpy's full-range path), 6x cheaper."""
+    if type(rng.bit_generator) is np.random.PCG64:
+        return int(rng.bit_generator.random_raw())
     return int(rng.integers(0, 2**64, dtype=np.uint64))
 
 

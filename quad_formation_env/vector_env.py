@@ -261,14 +261,18 @@ class QuadFormationVectorEnv(VectorEnv):
         step_mask = none if step_out is None else step_mask
         reset_mask = none if reset_out is None else reset_mask
         all_step = bool(step_mask.all())
+        idle = ~step_mask
 
         def merged(key, shape, dtype, from_reset=False) -> np.ndarray:
-            """(M, ...) step values where step_mask, reset values where reset_mask, zeros elsewhere."""
+            """(M, ...) step values where step_mask, reset values where reset_mask, zeros elsewhere
+            (in place in the step's fresh output array)."""
             if all_step:
                 return step_out[key]
-            arr = np.zeros(shape, dtype=dtype)
-            if step_mask.any():
-                arr[step_mask] = step_out[key][step_mask]
+            if step_out is None:
+                arr = np.zeros(shape, dtype=dtype)
+            else:
+                arr = step_out[key]
+                arr[idle] = 0
             if from_reset and reset_mask.any():
                 arr[reset_mask] = reset_out[key][reset_mask]
             return arr

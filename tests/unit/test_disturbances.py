@@ -10,7 +10,7 @@ import pytest
 from numba import njit
 
 from quad_formation_env import disturbances as dist
-from quad_formation_env.disturbances import realize, spec
+from quad_formation_env.disturbances import episode_key, realize, spec
 from quad_formation_env.params import Disturbance, PlantEffects
 
 _U64 = (1 << 64) - 1
@@ -136,3 +136,16 @@ def test_same_key_same_realization_however_it_is_split():
     assert not np.array_equal(realize(100, sp, 5, 0, 100)[1], noise)
     with pytest.raises(ValueError, match="t0 must be 0"):
         realize(99, sp, 5, 10, 5)
+
+
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.Philox, np.random.MT19937])
+def test_episode_key_is_the_full_range_uint64_draw(bit_generator):
+    """``episode_key``'s PCG64 shortcut draws what ``integers(0, 2**64, uint64)`` draws, after any
+    earlier draws (32-bit ones included), and leaves the generator in the same state."""
+    for seed in range(50):
+        a, b = (np.random.Generator(bit_generator(seed)) for _ in range(2))
+        for g in (a, b):
+            g.standard_normal((5, 3))
+            g.integers(0, 10, dtype=np.uint32)
+        assert episode_key(a) == int(b.integers(0, 2**64, dtype=np.uint64))
+        assert a.random() == b.random()
