@@ -69,9 +69,9 @@ with ``kp = 2, kd = 3`` reached 1.44 but with 173. The rate-limited variant: 2.0
 gains; the clamp barely reduces violations at 20 Hz (they come from the noise kicks), it costs IAE.
 
 Measured on the paper scenario, seeds 0-9 (``quad-formation evaluate --policy pid --seeds 0-9``):
-``"tuned"``: IAE 2.19 +- 0.21, formation RMSE 1.51 +- 0.08 m, path RMSE 1.41 +- 0.08 m, minimum
-distance 4.41 +- 0.37 m, no crash, collision or communication loss; the Euler rates exceed
-Table 2's 1 rad/s in ~16 % of the rate samples (the white noise alone kicks them by 0.3 rad/s
+``"tuned"``: IAE 2.145 +- 0.27, formation RMSE 1.49 +- 0.10 m, path RMSE 1.41 +- 0.11 m, minimum
+distance 4.40 +- 0.27 m, no crash, collision or communication loss; the Euler rates exceed
+Table 2's 1 rad/s in ~15 % of the rate samples (the white noise alone kicks them by 0.3 rad/s
 per period). The other sets: see ``docs/results.md`` (``quad-formation compare``).
 
 The paper's ``k_p = 106.3, k_I = 530.9, k_D = 414.5`` do not fly this model at 4 Hz in any
