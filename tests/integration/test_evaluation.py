@@ -14,8 +14,8 @@ from agents.lab.evaluation import EvaluationResult, aggregate, evaluate, run_epi
 from agents.pid import CascadedPID, TranslationalPID
 from quad_formation_env.metrics import EpisodeRecord, compute_metrics
 
-# Achieved on the paper scenario, seeds 0-9 (see agents/pid.py): IAE 2.19 +- 0.21 (max 2.51),
-# formation RMSE 1.51 +- 0.08 m, path RMSE 1.41 +- 0.08 m, min distance >= 3.7 m, no crash,
+# Achieved on the paper scenario, seeds 0-9 (see agents/pid.py): IAE 2.145 +- 0.27 (max 2.57),
+# formation RMSE 1.49 +- 0.10 m, path RMSE 1.41 +- 0.11 m, min distance >= 4.1 m, no crash,
 # collision or communication loss. The bounds leave a margin so that only a regression fails.
 PID_BOUNDS = {"iae": 3.0, "formation_rmse_m": 2.0, "path_rmse_m": 1.9, "min_pair_distance_m": 2.5}
 PID_MEAN_BOUNDS = {"iae": 2.6, "formation_rmse_m": 1.75, "path_rmse_m": 1.65}
