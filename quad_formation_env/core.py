@@ -353,21 +353,23 @@ class SwarmCore:
 
     # ------------------------------------------------------------ reset / observe
 
-    def reset(self, rngs: Sequence[np.random.Generator | None], mask: np.ndarray | None = None) -> dict:
+    def reset(self, rngs: Sequence[np.random.Generator | None], mask: np.ndarray | None = None,
+              zero_others: bool = True) -> dict:
         """Start new episodes for the swarms in ``mask`` (default all), each with its generator.
 
         Each generator gives the initial-position spread ``(N, 3)``, then the episode key.
         Args:
             rngs: M entries; ``rngs[m]`` is used (and kept for the episode) where ``mask[m]``.
             mask: (M,) bool.
+            zero_others: as for ``observe``.
         Returns:
-            ``observe(mask)``.
+            ``observe(mask, zero_others)``.
         """
         mask = np.ones(self.batch_size, bool) if mask is None else np.asarray(mask, dtype=bool).reshape(self.batch_size)
         if len(rngs) != self.batch_size:
             raise ValueError(f"need {self.batch_size} generators, got {len(rngs)}")
         spread = np.zeros((self.batch_size, self.n_quads, 3))
-        for m in np.flatnonzero(mask):
+        for m in np.flatnonzero(mask).tolist():
             rng = rngs[m]
             if not isinstance(rng, np.random.Generator):
                 raise ValueError(f"reset of swarm {m} needs a numpy.random.Generator, got {type(rng).__name__}")
@@ -377,15 +379,16 @@ class SwarmCore:
         self._reset(self._consts, self._swarms, mask, spread)
         self._was_reset |= mask
         self._all_reset = bool(self._was_reset.all())
-        return self.observe(mask)
+        return self.observe(mask, zero_others)
 
-    def observe(self, mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    def observe(self, mask: np.ndarray | None = None, zero_others: bool = True) -> dict[str, np.ndarray]:
         """Observations and references of the current states (no rewards, nothing advances).
 
         Returns ``obs (M, N, D)`` float32, ``ref_position``, ``path_position``,
         ``attitude_ref`` ``(M, N, 3)`` and ``time_s (M,)``; rows of swarms outside ``mask``
-        (default: all swarms) are zero."""
-        out = self._outputs(np.zeros)
+        (default: all swarms) are zero, or undefined with ``zero_others=False`` (for callers
+        that read the masked rows only: it skips zero-filling M-sized arrays)."""
+        out = self._outputs(np.zeros if zero_others else np.empty)
         mask = np.ones(self.batch_size, bool) if mask is None else mask
         self._observe(self._consts, self._swarms, mask, out)  # writes only ``out``
         return {"obs": out.obs, "ref_position": out.ref_position, "path_position": out.path_position,

@@ -96,9 +96,11 @@ class SwarmBatch:
         return seeds
 
     def reset(
-        self, seed: int | Sequence[int | None] | None = None, mask: np.ndarray | None = None
+        self, seed: int | Sequence[int | None] | None = None, mask: np.ndarray | None = None,
+        zero_others: bool = True,
     ) -> dict[str, np.ndarray]:
-        """Reset the swarms in ``mask`` (default all); returns ``core.observe(mask)`` (other rows zero).
+        """Reset the swarms in ``mask`` (default all); returns ``core.observe(mask, zero_others)``
+        (other rows zero, or undefined with ``zero_others=False``).
 
         ``seed``: int s (swarm m gets s + m), a list of M seeds, or None (keep generators)."""
         m = self.num_envs
@@ -111,7 +113,7 @@ class SwarmBatch:
                 self.seeds[i] = int(s)
             elif self.rngs[i] is None:
                 self.rngs[i], _ = seeding.np_random()
-        return self.core.reset(self.rngs, mask)
+        return self.core.reset(self.rngs, mask, zero_others)
 
     def freeze(self, mask: np.ndarray) -> None:
         """Mark every quad of the swarms in ``mask (M,)`` done, so the next ``core.step`` leaves
@@ -227,7 +229,7 @@ class QuadFormationVectorEnv(VectorEnv):
         infos: dict[str, Any] = {}
         rout = None
         if resetting.any():
-            rout = self.batch.reset(None, resetting)
+            rout = self.batch.reset(None, resetting, zero_others=False)  # only its resetting rows are read
             self._elapsed[resetting] = 0
             obs[resetting] = rout["obs"].reshape(m, -1)[resetting]
         infos["agents"] = self._agent_infos(out if stepping.any() else None, stepping, rout, resetting)
