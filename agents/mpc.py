@@ -12,7 +12,7 @@ The multi-rate hierarchy (``agents.mpc_settings``: ``MPCConfig.inner_loop``, ``H
      the physics rate (``translational`` action mode); the MPC outputs ``[U1, u_x, u_y]``.
    - ``inner_loop="mpc"``: ``phi_r, theta_r`` from eq. (1) inverted with ``psi_r``
      (``dynamics.tilt_from_translational``) for the planned tilts; a **rotational DE-MPC**
-     (eqs. 12a, 15) at ``rotational_hz`` (hierarchy "fast": 20 Hz, H_p 5, H_u 2, NP 20, NC 15,
+     (eqs. 12a, 15) at ``rotational_hz`` (hierarchy "fast": 20 Hz, H_p 3, H_u 2, NP 20, NC 15, Q^eta 1.25 I,
      warm started every period) tracks them with ``[U2, U3, U4]``. The env runs at that rate;
      the translational MPC solves every ``rotational_hz / translational_hz`` steps and its ``U1``
      is held over its period. The reference of rotational step ``j`` (time ``t + j T_eta``) is the

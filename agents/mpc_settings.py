@@ -275,11 +275,17 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
 
 HIERARCHIES: dict[str, dict[str, Any]] = {
     "builtin": {"inner_loop": "builtin"},
-    "fast": {"inner_loop": "mpc", "rotational_hz": 20.0},
+    "fast": {"inner_loop": "mpc", "rotational_hz": 20.0, "rotational_horizon": 3, "q_rotational": (1.25, 1.25, 1.25)},
     "paper": {"inner_loop": "mpc", "rotational_hz": 4.0, "rate_limits": "table2", "terminal_scale": 0.0,
               "tilt_lag": "delay", "r_translational": (1.0, 1.0, 1.0)},
 }
-"""Named hierarchies (module docstring): ``MPCConfig`` field values over the defaults."""
+"""Named hierarchies (module docstring): ``MPCConfig`` field values over the defaults.
+
+"fast": the rotational horizon and attitude weight were tuned on seeds 100-109 (``mpc_fast``
+against ``pid_fast``, mean IAE / Table 2 violations per episode of 3000 rate samples): H_p 5 and
+Q^eta = I 1.199 / 100; H_p 3: 1.198 / 103 (15 % less CPU); H_p 4: 1.161 / 110; H_p 3 with
+Q^eta = 1.25 I: 1.124 / 130, 1.35 I: 1.107 / 141, 1.5 I: 1.085 / 155 (over 5 %). Chosen: H_p 3,
+1.25 I, the least IAE with a margin under the 5 % violation bound the PID sets were held to."""
 
 
 def hierarchy_config(name: str, base: MPCConfig | None = None, **overrides: Any) -> MPCConfig:
