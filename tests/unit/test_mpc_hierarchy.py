@@ -72,9 +72,10 @@ def test_fast_hierarchy_schedules_both_loops(monkeypatch):
     assert subs[0] == "translational" and subs[1] == "rotational" and subs[11] == "rotational"
     assert {c[1:] for c in calls if c[0] == "rotational"} == {(8, 4)}
     assert len(set(u1[:5])) == 1 and len(set(u1[5:])) == 1
-    for s in range(5):  # step s of the period: rotational steps j = 1..5 end at s + j
+    hp = pol.mpc.rotational_steps[0]
+    for s in range(5):  # step s of the period: rotational steps j = 1..H_p end at s + j
         ref_phi, att = refs[s]
-        expect = [att[0, 0] if s + j <= 5 else att[1, 0] for j in range(1, 6)]
+        expect = [att[0, 0] if s + j <= 5 else att[1, 0] for j in range(1, hp + 1)]
         np.testing.assert_allclose(ref_phi, expect)
     for a in act.values():
         assert a.shape == (4,) and env.action_space("quad_0").contains(a)
