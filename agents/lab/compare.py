@@ -341,6 +341,8 @@ def prediction_figure(out_dir: str | Path, dpi: int = 100, compute: bool = True)
                 old = json.loads(stamp.read_text())
                 paths = [out / f for f in old.get("files", [])]
                 if old.get("key") == key and paths and all(p.exists() for p in paths):
+                    for p in (*paths, stamp):  # outputs of this run too: the run's manifest keeps them
+                        os.utime(p)
                     return paths, f"Fig. 9 from {module_name}.{name} (reused: same RNN weights, data and code)"
             if not compute:
                 return [], ("Fig. 9 not computed: pass --fig9 (it trains the feed-forward baseline, 1-3 min); "

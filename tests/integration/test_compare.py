@@ -194,8 +194,14 @@ def test_fig9_hook_is_called_once_and_reused(tmp_path, monkeypatch):
     assert paths == [] and "pass --fig9" in note and not calls
     paths, note = compare_mod.prediction_figure(tmp_path / "out")
     assert [p.name for p in paths] == ["fig9_prediction.png"] and "reused" not in note and len(calls) == 1
+    from agents.lab import manifest
+
+    before = manifest.snapshot(tmp_path / "out")
     paths, note = compare_mod.prediction_figure(tmp_path / "out", compute=False)
     assert "reused" in note and len(calls) == 1 and paths[0].exists()
+    manifest.record_run(tmp_path / "out", before, "compare --fig9", "compare")  # a reused figure is an output
+    assert manifest.snapshot(tmp_path / "out").keys() >= {"fig9_prediction.png"}
+    assert "fig9_prediction.png" in (tmp_path / "out" / "compare_manifest.json").read_text()
     src.write_text("# changed\n")  # a change of the report's source recomputes it
     compare_mod.prediction_figure(tmp_path / "out")
     assert len(calls) == 2
