@@ -388,8 +388,8 @@ class SwarmCore:
         ``attitude_ref`` ``(M, N, 3)`` and ``time_s (M,)``; rows of swarms outside ``mask``
         (default: all swarms) are zero, or undefined with ``zero_others=False`` (for callers
         that read the masked rows only: it skips zero-filling M-sized arrays)."""
-        out = self._outputs(np.zeros if zero_others else np.empty)
         mask = np.ones(self.batch_size, bool) if mask is None else mask
+        out = self._outputs(np.zeros if zero_others and not mask.all() else np.empty)  # no other rows: no fill
         self._observe(self._consts, self._swarms, mask, out)  # writes only ``out``
         return {"obs": out.obs, "ref_position": out.ref_position, "path_position": out.path_position,
                 "attitude_ref": out.attitude_ref, "time_s": self.step_count * self.dt_s}

@@ -220,15 +220,16 @@ class QuadFormationParallelEnv(ParallelEnv):
         self._live_keys = set(self.agents)
         self._last = out
         obs = out["obs"][0]
+        refp, path, att = out["ref_position"][0], out["path_position"][0], out["attitude_ref"][0]
         infos = {}
-        for i, a in enumerate(self.agents):
-            infos[a] = dict.fromkeys(INFO_REWARD_KEYS, 0.0)
-            infos[a].update({
-                "applied_action": np.zeros(4), "action_clipped": False, "collisions": 0,
-                "comm_losses": 0, "violations": 0, "crash_reason": 0, "time_s": 0.0,
-                "ref_position": out["ref_position"][0, i], "path_position": out["path_position"][0, i],
-                "attitude_ref": out["attitude_ref"][0, i],
-            })
+        for i, a in enumerate(self.agents):  # the keys in step's order, reward terms zero
+            infos[a] = info = {
+                "applied_action": np.zeros(4), "action_clipped": False, "collisions": 0, "comm_losses": 0,
+                "violations": 0, "crash_reason": 0, "time_s": 0.0, "ref_position": refp[i], "path_position": path[i],
+                "attitude_ref": att[i],
+            }
+            for key in INFO_REWARD_KEYS:
+                info[key] = 0.0
         if self.render_mode is not None:
             self._get_renderer().reset(self._core.states[0][:, [0, 2, 4]], 0.0)
             if self.render_mode == "human":
