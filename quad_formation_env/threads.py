@@ -6,16 +6,19 @@ else the environment variable ``QUAD_FORMATION_THREADS``, else all of numba's th
 every env to the calling thread. Results never depend on it.
 
 Threading layer: numba's default choice (``tbb`` if installed, else ``omp``, else
-``workqueue``), unless ``NUMBA_THREADING_LAYER`` is set. Importing the package sets
-``GOMP_SPINCOUNT=30000`` unless it is set (GNU OpenMP's idle threads spin ~0.1 ms, not its
-default ~300,000 iterations, before they sleep). Measured on the 2-core machine, ``SwarmCore.step``
-at M = 256, 2 threads against 1 (wall): idle, ``omp`` with that spin count 1.97-2.0x, with the
-default 1.86-2.0x, passive waiting 1.65-1.75x, ``workqueue`` 1.1-1.57x; with one other busy
-process, spin 20,000 1.36x, the default 0.75x (spinning threads lose their time slices),
-``workqueue`` 1.03x. ``SwarmCore`` takes ``PARALLEL_LOCK`` around its parallel kernel
-(``workqueue`` must not be entered from two Python threads at once). GNU OpenMP is not fork-safe:
-a process that forked from one that ran a parallel step must not run one itself (the project's
-process pools use ``forkserver``; single envs never run parallel kernels).
+``workqueue``), unless ``NUMBA_THREADING_LAYER`` is set. Measured on the 2-core machine, idle,
+2 threads against 1 (wall), M = 256: ``SwarmCore.step`` with ``omp`` 1.86-2.0x, ``workqueue``
+1.1-1.57x; the vector env (whose serial numpy work sits between the parallel kernels) with
+GNU OpenMP's default spin before idle threads sleep (``GOMP_SPINCOUNT`` 300,000) 1.76-1.79x,
+with 100,000 1.59-1.71x, with 30,000 1.07-1.42x (waking a sleeping thread costs more than
+the kernel saves). Next to one other busy process the spinning threads lose their time
+slices (``SwarmCore.step``: 0.75x with the default, 1.36x with ``GOMP_SPINCOUNT=20000``): on
+a shared machine set ``GOMP_SPINCOUNT=20000`` (or ``OMP_WAIT_POLICY=passive``) before the first
+batched step, or ``QUAD_FORMATION_THREADS=1``. ``SwarmCore`` takes ``PARALLEL_LOCK`` around
+its parallel kernel (``workqueue`` must not be entered from two Python threads at once). GNU
+OpenMP is not fork-safe: a process that forked from one that ran a parallel step must not run
+one itself (the project's process pools use ``forkserver``; single envs never run parallel
+kernels).
 """
 
 from __future__ import annotations
@@ -25,7 +28,6 @@ import threading
 
 import numba
 
-os.environ.setdefault("GOMP_SPINCOUNT", "30000")  # read when numba first loads libgomp
 PARALLEL_LOCK = threading.Lock()
 """Held while a ``SwarmCore`` runs its parallel kernel (see the module docstring)."""
 
