@@ -84,12 +84,6 @@ class _NoOptimizer:
     def __init__(self, params: Any, lr: float = 0.0, **_: Any) -> None:
         del params, lr
 
-    def zero_grad(self, set_to_none: bool = True) -> None:
-        del set_to_none
-
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
 
 def build_policy(meta: dict[str, Any]) -> nn.Module:
     """A fresh SB3 policy network of the architecture ``meta`` describes (random weights), for
@@ -99,7 +93,7 @@ def build_policy(meta: dict[str, Any]) -> nn.Module:
     act_space = spaces.Box(-1.0, 1.0, (int(meta["action"]["dim"]),), dtype=np.float32)
     net = meta["network"]
     act_fn = ACTIVATIONS[net["activation"]]
-    lr = lambda _: 0.0  # noqa: E731  (the optimizer is never used for inference)
+    lr = lambda _: 0.0  # noqa: E731  (SB3 wants a schedule; nothing is optimized)
     common = {"net_arch": net["net_arch"], "activation_fn": act_fn, "optimizer_class": _NoOptimizer}
     if meta["algorithm"] == "ppo":
         return ActorCriticPolicy(obs_space, act_space, lr, ortho_init=False, **common)

@@ -71,6 +71,17 @@ def _uniform(z):
     return (float(int64(z >> uint64(11))) + 0.5) * (1.0 / 9007199254740992.0)
 
 
+@njit(inline="always", **_JIT)
+def _layer_draw(z):
+    """Ziggurat layer ``i`` (low 8 bits), 52-bit magnitude ``rabs`` and signed candidate ``x`` of ``z``."""
+    i = int64(z & uint64(0xFF))
+    rabs = int64((z >> uint64(9)) & _MASK52)
+    x = float(rabs) * _ZW[i]
+    if (z >> uint64(8)) & uint64(1):
+        x = -x
+    return i, rabs, x
+
+
 @njit(**_JIT)
 def _normal_slow(z, i, x):
     """Ziggurat wedge / tail tests (about 1 % of draws); rehashes z for fresh bits."""
@@ -86,11 +97,7 @@ def _normal_slow(z, i, x):
         if _ZF[i] + _uniform(z) * (_ZF[i + 1] - _ZF[i]) < math.exp(-0.5 * x * x):
             return x
         z = mix64(z ^ _SALT)
-        i = int64(z & uint64(0xFF))
-        rabs = int64((z >> uint64(9)) & _MASK52)
-        x = float(rabs) * _ZW[i]
-        if (z >> uint64(8)) & uint64(1):
-            x = -x
+        i, rabs, x = _layer_draw(z)
         if rabs < _ZK[i]:
             return x
 
@@ -99,11 +106,7 @@ def _normal_slow(z, i, x):
 def normal_nb(key, n):
     """Standard normal number n of the stream with key ``key`` (both uint64 / int)."""
     z = mix64(key + (uint64(n) + uint64(1)) * GAMMA)
-    i = int64(z & uint64(0xFF))
-    rabs = int64((z >> uint64(9)) & _MASK52)
-    x = float(rabs) * _ZW[i]
-    if (z >> uint64(8)) & uint64(1):
-        x = -x
+    i, rabs, x = _layer_draw(z)
     if rabs < _ZK[i]:
         return x
     return _normal_slow(z, i, x)
