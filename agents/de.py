@@ -48,7 +48,10 @@ All adaptation state is per problem: each problem adapts independently.
 
 Randomness and speed. The generation kernels are compiled with numba; the Python
 loop runs over generations only, one kernel call before and one after each cost
-call. Random numbers come from a SplitMix64 stream per problem, seeded from the
+call (``trials_nb``, ``select_nb``). A cost with a compiled kernel can run the whole
+loop in one compiled call instead (``evolve``, see :func:`minimize`): a numba
+function cannot take another as an argument and stay in the on-disk cache, so
+such a cost writes its own five-line loop around the two kernels. Random numbers come from a SplitMix64 stream per problem, seeded from the
 passed ``Generator`` (``n_problems`` uint64 draws per call, nothing else). Hence:
 same generator state -> bit-identical result; no global RNG is touched; and a
 batched call returns exactly what calling ``minimize`` on each problem in turn
@@ -60,11 +63,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-__all__ = ["DEConfig", "DEResult", "minimize", "STRATEGIES", "LEARNING_PERIOD", "N_F_ZONES", "N_CR_ZONES"]
+from quad_formation_env.jit import JIT, LEAF
+
+__all__ = ["DEConfig", "DEResult", "DEState", "minimize", "trials_nb", "select_nb", "STRATEGIES", "LEARNING_PERIOD",
+           "N_F_ZONES", "N_CR_ZONES"]
 
 STRATEGIES = ("adaptive", "rand1bin")
 N_MUTATIONS = 4  # rand/1, best/1, current-to-best/1, rand/2
@@ -74,7 +81,7 @@ N_F_ZONES = 3
 N_CR_ZONES = 3
 N_ZONES = N_F_ZONES * N_CR_ZONES
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
@@ -141,7 +148,7 @@ class DEResult:
 # ---------------------------------------------------------------- compiled kernels
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _raw(s):
     """SplitMix64: advance the state ``s`` (uint64); return (new state, 64 random bits)."""
     s = s + _GAMMA
@@ -150,14 +157,14 @@ def _raw(s):
     return s, z ^ (z >> _S31)
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _uniform(s):
     """(new state, U[0, 1) double with 53 random bits)."""
     s, z = _raw(s)
     return s, np.int64(z >> _S11) * _INV_2_53
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _donor(s, n, e0, e1, e2, e3, e4):
     """(new state, uniform index in [0, n) different from e0..e4), by rejection; repeat an ``e`` for unused slots."""
     while True:
@@ -167,7 +174,7 @@ def _donor(s, n, e0, e1, e2, e3, e4):
             return s, r
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _roulette(s, cum, p):
     """(new state, arm drawn with probabilities proportional to the increments of ``cum[p] (K,)``)."""
     n_arms = cum.shape[1]
@@ -179,7 +186,17 @@ def _roulette(s, cum, p):
     return s, k
 
 
-@njit(**_JIT)
+@njit(inline="always", **LEAF)
+def _arg_extreme(a, p, largest):
+    """First index of the minimum (or maximum) of row ``a[p]`` (costs are never NaN here)."""
+    k = 0
+    for i in range(1, a.shape[1]):
+        if (a[p, i] > a[p, k]) if largest else (a[p, i] < a[p, k]):
+            k = i
+    return k
+
+
+@njit(**LEAF)
 def _init_population(pop, low, high, state):
     """Fill ``pop (P, NP, D)`` uniformly in the box ``low, high (P, D)``."""
     n_prob, n_pop, dim = pop.shape
@@ -192,7 +209,7 @@ def _init_population(pop, low, high, state):
         state[p] = s
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _make_trials(pop, costs, low, high, cum_mut, cum_zone, adaptive, f_fixed, cr_fixed, state, trial, mut, zone):
     """Mutation (eq. 30 / pool) and recombination (eq. 31) into ``trial (P, NP, D)``.
 
@@ -202,7 +219,7 @@ def _make_trials(pop, costs, low, high, cum_mut, cum_zone, adaptive, f_fixed, cr
     f_width = (F_MAX - F_MIN) / N_F_ZONES
     cr_width = 1.0 / N_CR_ZONES
     for p in range(n_prob):
-        b = np.argmin(costs[p])
+        b = _arg_extreme(costs, p, False)
         s = state[p]
         for i in range(n_pop):
             m, z, f, cr = 0, 0, f_fixed, cr_fixed
@@ -250,20 +267,19 @@ def _make_trials(pop, costs, low, high, cum_mut, cum_zone, adaptive, f_fixed, cr
         state[p] = s
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _select(pop, costs, trial, trial_costs, mut, zone, win_mut, win_zone, slot, adaptive, elitism, tol,
-            cum_mut, cum_zone, best_row):
+            cum_mut, cum_zone, best_row, b_x):
     """Selection (eq. 32), elitism (Step 6), roulette update; returns True when ``tol`` is met everywhere.
 
     ``win_mut (L, P, K, 2)``, ``win_zone (L, P, Z, 2)``: per-generation (successes, tries)
     ring buffers; row ``slot`` is overwritten. ``cum_*`` get the next generation's
-    cumulative roulette weights; ``best_row (P,)`` the best cost per problem.
+    cumulative roulette weights; ``best_row (P,)`` the best cost per problem; ``b_x (D,)`` scratch.
     """
     n_prob, n_pop, dim = pop.shape
     converged = True
-    b_x = np.empty(dim)
     for p in range(n_prob):
-        b = np.argmin(costs[p])
+        b = _arg_extreme(costs, p, False)
         b_cost = costs[p, b]
         b_replaced = False
         for k in range(win_mut.shape[2]):
@@ -289,14 +305,14 @@ def _select(pop, costs, trial, trial_costs, mut, zone, win_mut, win_zone, slot, 
                 for j in range(dim):
                     pop[p, i, j] = trial[p, i, j]
         if elitism and b_replaced:
-            w = np.argmax(costs[p])
+            w = _arg_extreme(costs, p, True)
             if costs[p, w] > b_cost:
                 costs[p, w] = b_cost
                 for j in range(dim):
                     pop[p, w, j] = b_x[j]
-        lo = np.min(costs[p])
+        lo = costs[p, _arg_extreme(costs, p, False)]
         best_row[p] = lo
-        if not np.max(costs[p]) - lo < tol * (1.0 + abs(lo)):
+        if not costs[p, _arg_extreme(costs, p, True)] - lo < tol * (1.0 + abs(lo)):
             converged = False
         if adaptive:
             _wheel(win_mut, p, cum_mut)
@@ -304,7 +320,7 @@ def _select(pop, costs, trial, trial_costs, mut, zone, win_mut, win_zone, slot, 
     return converged
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def _wheel(window, p, cum):
     """Cumulative roulette weights ``cum[p] (K,)`` from the (successes, tries) window ``window[:, p] (L, K, 2)``."""
     total = 0.0
@@ -315,6 +331,48 @@ def _wheel(window, p, cum):
             tried += window[g, p, k, 1]
         total += (succ + 1.0) / (tried + 2.0)
         cum[p, k] = total
+
+
+class DEState(NamedTuple):
+    """Everything one ``minimize`` call carries between generations (arrays updated in place).
+
+    ``pop (P, NP, D)``, ``costs (P, NP)`` (NaN already +inf), the box ``low, high (P, D)``, the
+    roulette wheels ``cum_mut (P, K)``, ``cum_zone (P, Z)`` and their windows ``win_mut (L, P, K, 2)``,
+    ``win_zone (L, P, Z, 2)``, each individual's ``mut, zone (P, NP)``, the SplitMix64 states
+    ``rng (P,)``, ``history (NC + 1, P)`` and the scalar settings."""
+
+    pop: np.ndarray
+    costs: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    cum_mut: np.ndarray
+    cum_zone: np.ndarray
+    win_mut: np.ndarray
+    win_zone: np.ndarray
+    mut: np.ndarray
+    zone: np.ndarray
+    rng: np.ndarray
+    history: np.ndarray
+    adaptive: bool
+    elitism: bool
+    f: float
+    cr: float
+    tol: float
+
+
+@njit(**_JIT)
+def trials_nb(st, trial):
+    """Steps 4-5 of one generation: the trials ``trial (P, NP, D)`` of the population ``st.pop``."""
+    _make_trials(st.pop, st.costs, st.low, st.high, st.cum_mut, st.cum_zone, st.adaptive, st.f, st.cr, st.rng,
+                 trial, st.mut, st.zone)
+
+
+@njit(**_JIT)
+def select_nb(st, trial, trial_costs, g):
+    """Steps 6-7 closing generation ``g`` (1-based) with the trials' costs; True: ``tol`` met everywhere."""
+    return _select(st.pop, st.costs, trial, trial_costs, st.mut, st.zone, st.win_mut, st.win_zone,
+                   g % LEARNING_PERIOD, st.adaptive, st.elitism, st.tol, st.cum_mut, st.cum_zone, st.history[g],
+                   np.empty(st.pop.shape[2]))
 
 
 # ---------------------------------------------------------------- public API
@@ -353,7 +411,11 @@ def minimize(
     Args:
         cost: vectorized cost, ``cost(pop (n_problems, NP, D) float64) -> (n_problems, NP)``.
             Row ``p`` of the result must depend only on row ``p`` of the input. NaN means
-            infeasible (+inf). The array passed is fresh each call; do not modify it.
+            infeasible (+inf). The array passed is fresh each call; do not modify it. A cost
+            may also offer ``evolve(state: DEState, generations) -> generations run``: the
+            whole loop below in compiled code (``trials_nb``, its own cost, ``select_nb``, until
+            ``select_nb`` says converged), which must return exactly what the loop returns
+            (``agents.mpc_cost.SubsystemCost`` does for the nominal model).
         low, high: box bounds, ``(D,)`` (shared) or ``(n_problems, D)``; finite, ``low < high``.
         rng: the only source of randomness (``n_problems`` uint64 draws per call).
         config: algorithm settings, see :class:`DEConfig`.
@@ -399,24 +461,25 @@ def minimize(
     n_gen = int(config.generations)
     history = np.empty((n_gen + 1, n_prob))
     history[0] = costs.min(axis=1)
-    adaptive = config.strategy == "adaptive"
-    cum_mut = np.tile(np.arange(1.0, N_MUTATIONS + 1.0), (n_prob, 1))
-    cum_zone = np.tile(np.arange(1.0, N_ZONES + 1.0), (n_prob, 1))
-    win_mut = np.zeros((LEARNING_PERIOD, n_prob, N_MUTATIONS, 2), dtype=np.int64)
-    win_zone = np.zeros((LEARNING_PERIOD, n_prob, N_ZONES, 2), dtype=np.int64)
-    mut, zone = np.zeros((2, n_prob, n_pop), dtype=np.int64)
-    tol = -np.inf if config.tol is None else float(config.tol)
-    f, cr, elitism = float(config.f), float(config.cr), bool(config.elitism)
-    g = 0
-    while g < n_gen:
-        trial = np.empty_like(pop)
-        _make_trials(pop, costs, low, high, cum_mut, cum_zone, adaptive, f, cr, state, trial, mut, zone)
-        trial_costs = np.ascontiguousarray(evaluate(trial))
-        g += 1
-        done = _select(pop, costs, trial, trial_costs, mut, zone, win_mut, win_zone, g % LEARNING_PERIOD,
-                       adaptive, elitism, tol, cum_mut, cum_zone, history[g])
-        if done:
-            break
+    st = DEState(
+        pop, costs, low, high, np.tile(np.arange(1.0, N_MUTATIONS + 1.0), (n_prob, 1)),
+        np.tile(np.arange(1.0, N_ZONES + 1.0), (n_prob, 1)),
+        np.zeros((LEARNING_PERIOD, n_prob, N_MUTATIONS, 2), dtype=np.int64),
+        np.zeros((LEARNING_PERIOD, n_prob, N_ZONES, 2), dtype=np.int64), np.zeros((n_prob, n_pop), dtype=np.int64),
+        np.zeros((n_prob, n_pop), dtype=np.int64), state, history, config.strategy == "adaptive",
+        bool(config.elitism), float(config.f), float(config.cr), -np.inf if config.tol is None else float(config.tol))
+    evolve = getattr(cost, "evolve", None)
+    if evolve is not None:
+        g = int(evolve(st, n_gen))
+    else:
+        g = 0
+        while g < n_gen:
+            trial = np.empty_like(pop)
+            trials_nb(st, trial)
+            trial_costs = np.ascontiguousarray(evaluate(trial))
+            g += 1
+            if select_nb(st, trial, trial_costs, g):
+                break
     best = (np.arange(n_prob), np.argmin(costs, axis=1))
     return DEResult(x=pop[best], cost=costs[best], population=pop, costs=costs,
                     generations=g, n_evaluations=n_pop * (g + 1), history=history[: g + 1].copy())

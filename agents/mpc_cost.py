@@ -52,9 +52,12 @@ import numpy as np
 from numba import njit
 
 from quad_formation_env import dynamics
+from quad_formation_env.jit import JIT, LEAF
 from quad_formation_env.state import wrap_angle_nb
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+from .de import select_nb, trials_nb
+
+_JIT = JIT
 
 if (dynamics.TRANSLATIONAL_KIND, dynamics.ROTATIONAL_KIND) != (0, 1):  # fused_cost's literal call sites
     raise ImportError("agents.mpc_cost expects dynamics.TRANSLATIONAL_KIND == 0 and ROTATIONAL_KIND == 1")
@@ -225,10 +228,14 @@ def period_input(kind, cand, j, hu, lag, w, us):
 @njit(**_JIT)
 def decode(kind, pop, lag, w, out):
     """Per-period input sequences ``out (P * NP, H_p, 3)`` of ``pop (P, NP, 3 H_u)`` (see :func:`period_input`)."""
+    _decode_leaf(kind, pop, lag, w, out, np.empty(3))
+
+
+@njit(**LEAF)
+def _decode_leaf(kind, pop, lag, w, out, us):
     n_prob, n_pop, dim = pop.shape
     hp = int(w[W_HP])
     hu = dim // 3
-    us = np.empty(3)
     for p in range(n_prob):
         for i in range(n_pop):
             b = p * n_pop + i
@@ -239,7 +246,7 @@ def decode(kind, pop, lag, w, out):
                 out[b, j, 2] = us[2]
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def prediction_cost(kind, pop, pred, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim, dulim, out, pen):
     """Costs ``out, pen (P, NP)`` from states ``pred (P * NP, H_p, 6)`` predicted by any model."""
     n_prob, n_pop, _ = pop.shape
@@ -259,11 +266,13 @@ def rollout(kind, x0, u_seq, n_pop, params, h, n_sub, pred):
     Each horizon period is ``n_sub`` RK4 steps of ``h`` [s] of ``dynamics.subsystem_rk4_nb``
     with ``params`` (packed, nominal), no wind, ``omega_r = 0``.
     """
+    _rollout_leaf(kind, x0, u_seq, n_pop, params, h, n_sub, pred, np.empty(6), np.empty((5, 6)), np.empty(3),
+                  np.zeros(3))
+
+
+@njit(**LEAF)
+def _rollout_leaf(kind, x0, u_seq, n_pop, params, h, n_sub, pred, x, k, us, wind):
     hp = u_seq.shape[1]
-    x = np.empty(6)
-    k = np.empty((5, 6))
-    us = np.empty(3)
-    wind = np.zeros(3)
     for b in range(u_seq.shape[0]):
         p = b // n_pop
         for s in range(6):
@@ -301,6 +310,25 @@ def fused_cost(kind, pop, x0, lag, params, h, n_sub, u_prev, ref, comp, nb_pos, 
     prediction_cost(kind, pop, pred, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim, dulim, out, pen)
 
 
+@njit(**_JIT)
+def fused_evolve(st, n_gen, kind, x0, lag, params, h, n_sub, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim,
+                 dulim):
+    """``agents.de.minimize``'s generation loop over :func:`fused_cost` in one compiled call (the
+    ``evolve`` hook, same results bit for bit); ``st`` a ``de.DEState``; returns the generations run."""
+    trial = np.empty_like(st.pop)
+    trial_costs = np.empty(st.costs.shape)
+    pen = np.empty(st.costs.shape)
+    g = 0
+    while g < n_gen:
+        trials_nb(st, trial)
+        fused_cost(kind, trial, x0, lag, params, h, n_sub, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim,
+                   dulim, trial_costs, pen)
+        g += 1
+        if select_nb(st, trial, trial_costs, g):
+            break
+    return g
+
+
 class SubsystemCost:
     """The DE cost callback of one subsystem for one control step: ``cost(pop (P, NP, D)) -> (P, NP)``.
 
@@ -325,7 +353,9 @@ class SubsystemCost:
         self.hp = int(w[W_HP])
         self.fused = fused and hasattr(predictor, "compiled_params")
         self.period_s = period_s
-        if self.fused:
+        if not self.fused:
+            self.evolve = None  # minimize runs its Python loop around ``__call__``
+        else:
             self.params = np.ascontiguousarray(predictor.compiled_params, dtype=np.float64)
             self.n_sub = int(predictor.n_substeps)
             self.h = float(predictor.dt_s if period_s is None else period_s) / self.n_sub
@@ -339,6 +369,12 @@ class SubsystemCost:
                              self.u_prev[rows], self.ref[rows], self.comp[rows], self.nb_pos[rows], self.coll[rows],
                              self.comm[rows], self.w, self.xlim, self.ulim, self.dulim, self.agents[rows], self.fused,
                              self.period_s)
+
+    def evolve(self, st, n_gen: int) -> int:
+        """The DE's whole generation loop in compiled code (``agents.de.minimize``), fused path only."""
+        return fused_evolve(st, n_gen, self.kind, self.x0, self.lag, self.params, self.h, self.n_sub, self.u_prev,
+                            self.ref, self.comp, self.nb_pos, self.coll, self.comm, self.w, self.xlim, self.ulim,
+                            self.dulim)
 
     def __call__(self, pop: np.ndarray) -> np.ndarray:
         n_prob, n_pop, _ = pop.shape

@@ -33,10 +33,11 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import JIT, LEAF
 from .params import P_ARM, P_B, P_D, P_G, P_IXX, P_IYY, P_IZZ, P_JR, P_MASS, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, PHI, PSI, STATE_DIM, THETA
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 
 TRANSLATIONAL_KIND = 0
 ROTATIONAL_KIND = 1
@@ -145,7 +146,7 @@ def rotational_accel_nb(phid, thetad, psid, u2, u3, u4, omega_r, p):
             (phid * thetad * (ixx - iyy) + u4 - p[13] * psid) / izz)
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def translational_deriv_nb(xs, xo, u1, ux, uy, uz, p, wind, out, oo):
     """d/dt x^zeta for one quad: reads xs[xo:xo+6], writes out[oo:oo+6]; wind (3,)."""
     ax, ay, az = translational_accel_nb(xs[xo + 1], xs[xo + 3], xs[xo + 5], u1, ux, uy, uz, p,
@@ -154,7 +155,7 @@ def translational_deriv_nb(xs, xo, u1, ux, uy, uz, p, wind, out, oo):
     out[oo + 3], out[oo + 4], out[oo + 5] = ay, xs[xo + 5], az
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def rotational_deriv_nb(xe, xo, u2, u3, u4, omega_r, p, out, oo):
     """d/dt x^eta for one quad: reads xe[xo:xo+6], writes out[oo:oo+6]."""
     a1, a2, a3 = rotational_accel_nb(xe[xo + 1], xe[xo + 3], xe[xo + 5], u2, u3, u4, omega_r, p)
@@ -226,7 +227,7 @@ def add_noise12_nb(s, nz, i):
             s[6], s[7] + nz[i, 3], s[8], s[9] + nz[i, 4], s[10], s[11] + nz[i, 5])
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def full_deriv_nb(s, u, p, wind, out):
     """d/dt state for one quad; s (12,), u (4,), wind (3,), out (12,) in place."""
     d = deriv12_nb(s, u[0], u[1], u[2], u[3], gyro_speed_nb(u[0], u[1], u[2], u[3], p), p,
@@ -234,7 +235,7 @@ def full_deriv_nb(s, u, p, wind, out):
     store12_nb(d, out)
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def zoh_quad_nb(x, u, p, wind, noise, h, n_sub, out):
     """Zero-order hold of one quad: x (12,) -> out (12,) after n_sub RK4 steps of h [s] with
     u (4,) held; wind (n_sub, 3) held over each substep; noise (n_sub, 6) added after each
@@ -257,7 +258,7 @@ def zoh_kernel(states, u, p, wind, noise, h, n_sub, out):
         zoh_quad_nb(states[b], u[b], p, wind[b], noise[b], h, n_sub, out[b])
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, out):
     """d/dt of one subsystem state xs (6,) for its inputs us (3,); out (6,) in place.
 
@@ -276,7 +277,7 @@ def _sub_deriv_kernel(kind, xs, us, p, omega_r, wind, out):
         subsystem_deriv_nb(kind, xs[b], us[b], p, omega_r, wind, out[b])
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def subsystem_rk4_nb(kind, xs, us, p, h, omega_r, wind, out, k):
     """One RK4 step of one subsystem (6 states, 3 inputs); k (5, 6) scratch."""
     subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, k[0])

@@ -11,7 +11,8 @@ standalone, ``python scripts/bench_mpc.py [--json PATH]``. Figures (after a warm
   compensation evolve as in flight). ``period_wall_ms``: the same in wall clock (on a loaded
   shared machine it includes time the process waited for a core).
 - ``cost_call_us`` / ``de_overhead_us``: one compiled cost evaluation of the 5 x 50 translational
-  population, and the rest of one DE generation (process CPU time).
+  population, and the DE's own kernels of one generation on it (``trials_nb`` + ``select_nb``,
+  process CPU time).
 - ``scipy_ratio``: one agent's translational problem (taken from the same flight) solved by
   ``agents.de.minimize`` (adaptive, NP = 50, 50 generations, cold start) and by
   ``scipy.optimize.differential_evolution`` (``vectorized=True``, ``updating="deferred"``,
@@ -153,14 +154,27 @@ def run(args) -> dict:
         t_cost.append(time.process_time() - t0)
     from agents import de
 
+    class _Keep:  # the translational cost, keeping the DE state its compiled loop receives
+        def __call__(self, x):
+            return cost5(x)
+
+        def evolve(self, st, n_gen):
+            self.st = st
+            return cost5.evolve(st, n_gen)
+
+    keep = _Keep()
+    de.minimize(keep, low5, high5, np.random.default_rng(0), policy.solvers["translational"].de_config)
+    st, trial = keep.st, np.empty_like(keep.st.pop)
+    de.trials_nb(st, trial)
+    trial_costs = cost5(trial)
     t_de = []
-    for r in range(3 * repeats):
+    for r in range(200):
         t0 = time.process_time()
-        de.minimize(cost5, low5, high5, np.random.default_rng(r), policy.solvers["translational"].de_config)
+        de.trials_nb(st, trial)
+        de.select_nb(st, trial, trial_costs, 1 + r % 40)
         t_de.append(time.process_time() - t0)
-    n_calls = policy.solvers["translational"].de_config.generations + 1
     cost_us = 1e6 * statistics.median(t_cost)
-    de_over_us = 1e6 * statistics.median(t_de) / n_calls - cost_us
+    de_over_us = 1e6 * statistics.median(t_de)
 
     # our DE vs scipy's on one agent's translational problems, same budget and initial population
     cfg = policy.solvers["translational"].de_config
@@ -213,7 +227,7 @@ def rows(result: dict) -> list[tuple[str, str]]:
                  f"{result['period_wall_ms'][name]:.2f} / {result['period_wall_ms_p90'][name]:.2f} ms")]
     return out + [
         ("  compiled cost, 5 x 50 translational candidates (CPU)", f"{result['cost_call_us']:.1f} us"),
-        ("  DE bookkeeping per generation, the rest (CPU)", f"{result['de_overhead_us']:.1f} us"),
+        ("  DE kernels of one generation (trials + selection, CPU)", f"{result['de_overhead_us']:.1f} us"),
         ("one agent's translational problem, agents.de", f"{result['ours_problem_ms']:.2f} ms"),
         ("  same problem, scipy differential_evolution", f"{result['scipy_problem_ms']:.2f} ms"),
         ("  scipy / ours (time, equal budget)", f"{result['scipy_ratio']:.1f}x wall, "

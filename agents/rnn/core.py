@@ -165,7 +165,7 @@ def _sigmoid_nb(s):
     return 1.0 / (1.0 + p)
 
 
-@njit(**_JIT)
+@njit(**_JIT, _nrt=False)  # a leaf (quad_formation_env.jit.LEAF): no reference counting
 def _stage_nb(xi, x, v, a, w, g, c, xo):
     """``xo = xi + c f(x)``, ``f`` the right-hand side of eq. (19) in normalized units.
 

@@ -323,6 +323,24 @@ class _PlainPredictor:
         pass
 
 
+def test_compiled_generation_loop_matches_the_python_loop(config):
+    """The fused cost's ``evolve`` hook runs ``de.minimize``'s loop in compiled code: same result
+    bit for bit as the Python loop around ``__call__``, for both subsystems, cold and warm."""
+    env, obs = _observations(config)
+    pol = PaperMPC(env.public_config, **SMALL)
+    pol.act(obs)
+    pol.act(obs)  # warm starts in place
+    for sub, (cost, low, high, init) in pol.last_problem.items():
+        assert cost.evolve is not None, sub
+        for seeds in (None, init):
+            cfg = de.DEConfig(pop_size=SMALL["pop_size"], generations=12, tol=1e-9 if seeds is None else None)
+            fast = de.minimize(cost, low, high, np.random.default_rng(3), cfg, init=seeds)
+            slow = de.minimize(lambda x, c=cost: c(x), low, high, np.random.default_rng(3), cfg, init=seeds)
+            assert fast.generations == slow.generations
+            for field in ("x", "cost", "population", "costs", "history"):
+                np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field), err_msg=f"{sub} {field}")
+
+
 def test_plugged_predictor_gives_same_actions(config):
     """A predictor without the fused path goes through ``predict`` once per generation on the whole
     batch and yields the same actions as the fused nominal path."""
