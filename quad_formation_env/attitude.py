@@ -15,10 +15,11 @@ import numpy as np
 from numba import njit
 
 from . import dynamics
+from .jit import JIT, LEAF
 from .params import P_ARM, P_IXX, P_IYY, P_IZZ, AttitudeGains, Limits, QuadParams, pack
 from .state import INPUT_DIM, PHI, PHIDOT, PSI, PSIDOT, STATE_DIM, THETA, THETADOT, wrap_angle_nb
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 
 
 DEFAULT_GAINS = AttitudeGains()
@@ -41,7 +42,7 @@ def attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_hig
             min(max(a_psi * pn[P_IZZ], u_low[3]), u_high[3]))
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high, out):
     """PD torques for one quad: s (12,) state, pn packed nominal parameters; writes U2..U4 into out[1:4]."""
     out[1], out[2], out[3] = attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high)
@@ -65,7 +66,7 @@ def _torque_kernel(states, att_ref, gains, p, u_low, u_high, out):
         out[b] = u[1:4]
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def closed_loop_quad_nb(x, u_trans, psi_ref, gains, p, pn, u_low, u_high, wind, noise, h, n_sub, out, u_mean):
     """One quad over one control period in translational mode: x (12,) -> out (12,); [U1, u_x, u_y]
     held, the attitude loop closed at every substep; wind (n_sub, 3), noise (n_sub, 6) or (0, 6)

@@ -51,12 +51,13 @@ from .config import EnvConfig, RewardWeights
 from .disturbances import episode_key, initial_gust_nb, realize_nb, spec
 from .dynamics import zoh_quad_nb
 from .formation import attitude_reference
+from .jit import JIT, LEAF
 from .observations import OBS_BOUND, OBS_ORDER, ObservationLayout, write_obs_nb
 from .params import Disturbance, Limits, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, STATE_DIM, Y, Z
 from .threads import PARALLEL_LOCK, PARALLEL_MIN_QUADS, THREADS_ENV, entry_point, resolve_threads  # noqa: F401
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 
 
 
@@ -128,12 +129,13 @@ class Outputs(NamedTuple):
     applied: np.ndarray  # (M, N, 4)
 
 
-@njit(**_JIT)
-def _post_swarm_nb(m, c, sw, out, evaluate):
+@njit(**LEAF)
+def _post_swarm_nb(m, c, sw, out, evaluate, ref_vel, ref_acc):
     """Bookkeeping of swarm m after its physics (``evaluate``) or for a bare observation.
 
     When evaluating: advance ``step_count``, crash codes, termination / truncation,
-    reward terms and their sum. Always: the new alive mask, references, observations."""
+    reward terms and their sum. Always: the new alive mask, references, observations.
+    ``ref_vel (N, 3)``, ``ref_acc (3,)``: scratch (a leaf allocates nothing, ``jit.LEAF``)."""
     states, alive, table = sw.states[m], sw.alive[m], c.table
     n, h = states.shape[0], out.preview_position.shape[2]
     reasons = out.crash_reason[m]
@@ -151,8 +153,6 @@ def _post_swarm_nb(m, c, sw, out, evaluate):
         out.alive_out[m, i] = ok and not time_up
     ld = c.leader
     lead_ok = alive[ld] and reasons[ld] == 0
-    ref_vel = np.empty((n, 3))
-    ref_acc = np.empty(3)
     for cc in range(3):
         ref_vel[:, cc] = table[k, 3 + cc]
         ref_acc[cc] = table[k, 6 + cc]
@@ -195,6 +195,13 @@ def _post_swarm_nb(m, c, sw, out, evaluate):
 @njit(**_JIT)
 def _step_swarm_nb(m, c, sw, acts, out):
     """Clip, integrate and evaluate swarm m (actions of its live quads are finite)."""
+    n = acts.shape[1]
+    _step_swarm_leaf(m, c, sw, acts, out, np.empty((c.n_sub, 3)), np.empty((n, c.n_sub if c.noisy else 0, 6)),
+                     np.empty((n, 3)), np.empty(3))
+
+
+@njit(**LEAF)
+def _step_swarm_leaf(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc):
     alive, n, a = sw.alive[m], acts.shape[1], acts.shape[2]
     active = False
     for i in range(n):
@@ -211,8 +218,6 @@ def _step_swarm_nb(m, c, sw, acts, out):
                 out.clipped[m, i] = True
     out.applied[m, :, :] = 0.0
     if active:  # a swarm with every quad done is frozen: no draws, no time
-        wind = np.empty((c.n_sub, 3))
-        noise = np.empty((n, c.n_sub if c.noisy else 0, 6))
         realize_nb(sw.keys[m], sw.step_count[m] * c.n_sub, c.n_sub, n, c, sw.gust[m], wind, noise)
         for i in range(n):
             if not alive[i]:
@@ -223,9 +228,12 @@ def _step_swarm_nb(m, c, sw, acts, out):
                                     wind, noise[i], c.h, c.n_sub, s, out.applied[m, i])
             else:
                 zoh_quad_nb(s, out.actions[m, i], c.plant, wind, noise[i], c.h, c.n_sub, s)
-                out.applied[m, i, :] = out.actions[m, i, :]
-    _post_swarm_nb(m, c, sw, out, active)
-    sw.prev_actions[m, :, :] = out.actions[m, :, :]
+                for j in range(a):
+                    out.applied[m, i, j] = out.actions[m, i, j]
+    _post_swarm_nb(m, c, sw, out, active, ref_vel, ref_acc)
+    for i in range(n):
+        for j in range(a):
+            sw.prev_actions[m, i, j] = out.actions[m, i, j]
 
 
 @njit(**_JIT)
@@ -242,9 +250,10 @@ def _step_parallel(c, sw, acts, out):
 
 @njit(**_JIT)
 def _observe_kernel(c, sw, mask, out):
+    ref_vel, ref_acc = np.empty((sw.states.shape[1], 3)), np.empty(3)
     for m in range(sw.states.shape[0]):
         if mask[m]:
-            _post_swarm_nb(m, c, sw, out, False)
+            _post_swarm_nb(m, c, sw, out, False, ref_vel, ref_acc)
 
 
 @njit(**_JIT)

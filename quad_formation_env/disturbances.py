@@ -29,9 +29,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import int64, njit, uint64
 
+from .jit import JIT, LEAF
 from .params import Disturbance, PlantEffects
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 
 GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
@@ -165,7 +166,7 @@ def spec(disturbance: Disturbance, effects: PlantEffects, substep_s: float) -> D
                            std * math.sqrt(1.0 - decay * decay), bool(np.any(scale > 0)), std > 0)
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def initial_gust_nb(key, dist, gust):
     """Stationary gust start of an episode into gust (3,)."""
     g = stream_key_nb(key, GUST_STREAM)
@@ -173,7 +174,7 @@ def initial_gust_nb(key, dist, gust):
         gust[c] = dist.gust_std * normal_nb(g, c) if dist.gusty else 0.0
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def realize_nb(key, t0, n_sub, n_quads, dist, gust, wind, noise):
     """Disturbances of substeps t0 .. t0 + n_sub - 1 of one swarm.
 

@@ -35,9 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .jit import JIT, LEAF
 from .state import POSITION, STATE_DIM, VELOCITY, XDOT, YDOT, ZDOT, X, Y, Z
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 
 OBS_BOUND = 1.0e6
 
@@ -169,7 +170,7 @@ def _f32(x, bound):
     return y
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def write_obs_nb(states, i, ref_pos, ref_vel, ref_acc, preview, att_ref, offsets, leader, d_com, time_left,
                   st, bound, o):
     """Observation of quad i of one swarm into o (D,) float32; layout offsets st (13,)."""

@@ -44,9 +44,10 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import JIT, LEAF
 from .state import PHI, PHIDOT, PSI, PSIDOT, RATES, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, X, Y, Z
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = JIT
 
 TERMS = ("position", "velocity", "attitude", "action_change", "collision", "communication", "violation", "crash")
 """Names of the reward terms, in the order of the last axis of ``reward_terms`` arrays."""
@@ -97,7 +98,7 @@ def weights_vector(weights) -> np.ndarray:
 # ---------------------------------------------------------------- compiled building blocks
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def crash_reasons_nb(states, alive, settings, out):
     """Crash code per quad of one swarm: states (N, 12), alive (N,) bool -> out (N,) int64.
 
@@ -135,7 +136,7 @@ def crash_reasons_nb(states, alive, settings, out):
                         out[r] = R_CONTACT
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def pair_terms_nb(states, alive, reasons, adjacency, settings, raw, counts):
     """Collision (eq. 8) and communication (eq. 9) raw terms of one swarm.
 
@@ -194,7 +195,7 @@ def violation_count_nb(s, roll_pitch_rad, yaw_rad, rate_radps):
     return v
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_range, settings, raw, counts):
     """Tracking, action-change and violation raw terms of one quad.
 
@@ -216,7 +217,7 @@ def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_r
     counts[C_VIOLATIONS] = v
 
 
-@njit(**_JIT)
+@njit(**LEAF)
 def reward_terms_nb(states, alive, reasons, ref_pos, ref_vel, att_ref, actions, prev_actions, inv_half_range,
                     adjacency, settings, weights, terms, counts):
     """Weighted reward terms of one swarm (DESIGN section 6).
