@@ -51,7 +51,9 @@ loop runs over generations only, one kernel call before and one after each cost
 call (``trials_nb``, ``select_nb``). A cost with a compiled kernel can run the whole
 loop in one compiled call instead (``evolve``, see :func:`minimize`): a numba
 function cannot take another as an argument and stay in the on-disk cache, so
-such a cost writes its own five-line loop around the two kernels. Random numbers come from a SplitMix64 stream per problem, seeded from the
+such a cost writes its own five-line loop around the two kernels.
+
+Random numbers come from a SplitMix64 stream per problem, seeded from the
 passed ``Generator`` (``n_problems`` uint64 draws per call, nothing else). Hence:
 same generator state -> bit-identical result; no global RNG is touched; and a
 batched call returns exactly what calling ``minimize`` on each problem in turn
