@@ -249,10 +249,17 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     """``(3, 3)`` per-axis ``(P11, P12, P22)`` of the translational terminal cost (eq. 33e relaxed).
 
     The paper's stability argument (eqs. 33e-f, 37-39) needs the error to vanish at the end of the
-    horizon; we relax that to the infinite-horizon LQR cost-to-go of the final error: per axis the
-    sampled double integrator ``[e, e_v]`` (period ``dt_s``, acceleration held) with the MPC's stage
-    weights ``Q = diag(q, q_velocity)`` and the move weight ``rho r`` expressed in acceleration units
-    (``u_x, u_y``: ``g du_scale``; ``U1``: ``du_scale / m``), times ``mpc.terminal_scale``.
+    horizon; we relax that to the infinite-horizon LQR cost-to-go of the final error under the
+    MPC's own model and stage cost, per axis: the sampled double integrator ``[e, e_v]`` (period
+    ``dt_s``) driven by the acceleration of each period, which the tilt lag makes
+    ``c_0 a(k-1) + c_1 a(k)`` (``"none"``: 0, 1; ``"delay"``: 1, 0; ``"trapezoid"``: 1/2, 1/2; the
+    thrust axis always 0, 1), so the state is augmented with the previous acceleration; the stage
+    weights ``Q = diag(q, q_velocity)`` and the move penalty ``rho r (a(k) - a(k-1))^2`` in
+    acceleration units (``u_x, u_y``: ``g du_scale``; ``U1``: ``du_scale / m``). The kernel takes the
+    ``[e, e_v]`` block of that cost-to-go (the pending acceleration at its reference), times
+    ``mpc.terminal_scale``. Against an LQR of the plain double integrator with the move weight on the
+    acceleration itself (the first version), seeds 100-104: the least robust corner of the weight
+    sweep (q_velocity 0, rho 0.1) 2.36 -> 2.00 IAE, the default 1.084 -> 1.081.
     """
     from scipy.linalg import solve_discrete_are
 
@@ -260,15 +267,19 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     if mpc.terminal_scale == 0:
         return out
     p = config.params
-    a = np.array([[1.0, dt_s], [0.0, 1.0]])
-    b = np.array([[dt_s * dt_s / 2], [dt_s]])
-    # translational inputs [U1, u_x, u_y] drive the axes (z, x, y)
+    # translational inputs [U1, u_x, u_y] drive the axes (z, x, y); only the tilts lag
     acc_unit = {0: p.gravity_mps2 * du_scale[1], 1: p.gravity_mps2 * du_scale[2], 2: du_scale[0] / p.mass_kg}
     r_of = {0: mpc.r_translational[1], 1: mpc.r_translational[2], 2: mpc.r_translational[0]}
+    lag = {"none": (0.0, 1.0), "delay": (1.0, 0.0), "trapezoid": (0.5, 0.5)}[mpc.tilt_lag]
+    h = dt_s
     for axis in range(3):
-        q = np.diag([mpc.q_translational[axis], max(mpc.q_velocity[axis], 1e-9)])
-        r = np.array([[mpc.rho * r_of[axis] / acc_unit[axis] ** 2 + 1e-12]])
-        pm = solve_discrete_are(a, b, q, r)
+        c0, c1 = lag if axis < 2 else (0.0, 1.0)
+        a = np.array([[1.0, h, c0 * h * h / 2], [0.0, 1.0, c0 * h], [0.0, 0.0, 0.0]])
+        b = np.array([[c1 * h * h / 2], [c1 * h], [1.0]])
+        r = mpc.rho * r_of[axis] / acc_unit[axis] ** 2 + 1e-12
+        q = np.diag([mpc.q_translational[axis], max(mpc.q_velocity[axis], 1e-9), r])  # r a(k-1)^2 ...
+        cross = np.array([[0.0], [0.0], [-r]])  # ... - 2 r a(k) a(k-1) + r a(k)^2: the move
+        pm = solve_discrete_are(a, b, q, np.array([[r]]), s=cross)
         out[axis] = mpc.terminal_scale * np.array([pm[0, 0], pm[0, 1], pm[1, 1]])
     return out
 

@@ -35,24 +35,14 @@ DEFAULT_MAX_TIME_S = 240.0
 def train_subsystem(data: Path, subsystem: str, out_dir: Path, seed: int, max_time_s: float,
                     quiet: bool = False, command: str = "", open_loop_weight: float = 0.0,
                     fnn: bool = True) -> dict[str, Any]:
-    """Train and save one subsystem's RNN (and the FNN baseline); returns the RNN's ``TrainReport`` dict."""
-    from agents.lab.rnn_training import (
-        RNNTrainConfig,
-        data_sha256,
-        load_episode_info,
-        load_sequences,
-        save_weights,
-        train_fnn,
-        train_rnn,
-    )
+    """``agents.lab.rnn_training.fit_and_save`` with a progress bar; returns the RNN's report dict."""
+    from agents.lab.rnn_training import RNNTrainConfig, fit_and_save
 
-    states, inputs, split = load_sequences(data, subsystem)
-    open_loop = load_episode_info(data, len(states), inputs.shape[1])["open_loop"]
-    cfg = RNNTrainConfig(subsystem=subsystem, max_time_s=max_time_s, open_loop_weight=open_loop_weight)
     bar = None
     if not quiet:
         from tqdm import tqdm
 
+        cfg = RNNTrainConfig(subsystem=subsystem)
         bar = tqdm(total=len(cfg.curriculum) * cfg.max_epochs_per_stage, desc=f"train {subsystem}", unit="epoch",
                    file=sys.stderr)
 
@@ -61,28 +51,11 @@ def train_subsystem(data: Path, subsystem: str, out_dir: Path, seed: int, max_ti
             bar.update(1)
             bar.set_postfix(window=info["window"], val=f"{info['val_loss']:.3g}", best=f"{info['best_val_loss']:.3g}")
 
-    t0, c0 = time.perf_counter(), time.process_time()
-    model, report = train_rnn(states, inputs, split, cfg, seed=seed, progress=progress, open_loop=open_loop)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    if bar is not None:
-        bar.close()
-    rep = report.to_dict()
-    rep.pop("history", None)
-    provenance = {"training_data": {"path": str(data), "sha256": data_sha256(states, inputs, split),
-                                    "n_episodes": int(len(states))},
-                  "seed": int(seed), "command": command}
-    st, js = save_weights(Path(out_dir) / f"rnn_{subsystem}", model,
-                          {"training": rep, "wall_time_s": wall, "cpu_time_s": cpu, **provenance})
-    rep.update(paths=[str(st), str(js)], wall_time_s=wall, cpu_time_s=cpu)
-    if fnn:
-        c1 = time.process_time()
-        fnn_model, fnn_report = train_fnn(states, inputs, split, cfg, seed=seed, open_loop=open_loop)
-        frep = fnn_report.to_dict()
-        frep.pop("history", None)
-        paths = save_weights(Path(out_dir) / f"fnn_{subsystem}", fnn_model,
-                             {"training": frep, "cpu_time_s": time.process_time() - c1, **provenance})
-        rep["paths"] += [str(p) for p in paths]
-    return rep
+    try:
+        return fit_and_save(data, subsystem, out_dir, seed, max_time_s, command, open_loop_weight, fnn, progress)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _nonnegative_float(text: str) -> float:

@@ -57,10 +57,11 @@ from .tables import label
 
 DEFAULT_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "ppo")
 """Policies of ``compare`` and ``generalize`` by default (registry names, ``agents.base.POLICIES``)."""
-SWEEP_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "oracle_mpc")
+SWEEP_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "rnn_mpc_identified", "oracle_mpc")
 """Policies of the mismatch sweep (PID as a model-free reference, over the same built-in inner loop;
-``oracle_mpc``, the harness-only MPC with the true plant model, bounds what a learned model can gain:
-``agents.lab.oracle``)."""
+``rnn_mpc`` with the shipped weights, identified at k = 1; ``rnn_mpc_identified``, the same recipe
+run on each k's plant, ``agents.lab.identified``; ``oracle_mpc``, the harness-only MPC with the true
+plant model, bounds what a learned model can gain: ``agents.lab.oracle``)."""
 DEFAULT_SEEDS = (0, 1, 2)
 """Seeds of the sweep and the generalization run by default."""
 COMPARE_SEEDS = (0, 1)

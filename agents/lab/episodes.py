@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -71,10 +72,18 @@ class EpisodeResult:
     bit-identical results."""
 
 
+HARNESS_POLICIES = {"oracle_mpc": "agents.lab.oracle:OracleMPC",
+                    "rnn_mpc_identified": "agents.lab.identified:IdentifiedRNNMPC"}
+"""Reference rows only the harness builds (they receive the plant), as ``"module:Class"`` entry points
+imported on first use (as Gymnasium registers envs): ``agents.lab.identified`` flies episodes itself,
+so importing it here would close a cycle."""
+
+
 def resolve_policy(policy: PolicySpec) -> tuple[str, Callable[..., Policy], Callable[..., dict]]:
     """``(display name, factory(config, **kw), env_overrides(**kw))`` for a policy spec."""
-    if isinstance(policy, str) and policy in _harness_policies():
-        cls = _harness_policies()[policy]
+    if isinstance(policy, str) and policy in HARNESS_POLICIES:
+        module, _, attr = HARNESS_POLICIES[policy].partition(":")
+        cls = getattr(importlib.import_module(module), attr)
         return policy, cls, cls.env_overrides
     if isinstance(policy, str):
         cls = policy_class(policy)  # ValueError listing the valid names
@@ -84,13 +93,6 @@ def resolve_policy(policy: PolicySpec) -> tuple[str, Callable[..., Policy], Call
         overrides = getattr(policy, "env_overrides", None) or (lambda **_: {})
         return str(name), policy, overrides
     raise ValueError(f"policy must be a name from {sorted(POLICIES)}, a policy class or a factory, got {policy!r}")
-
-
-def _harness_policies() -> dict[str, type]:
-    """Reference rows only the harness builds (``agents.lab.oracle``): they receive the plant."""
-    from .oracle import HARNESS_POLICIES
-
-    return HARNESS_POLICIES
 
 
 def build_policy(factory: Callable[..., Policy], config, kwargs: dict[str, Any]) -> Policy:

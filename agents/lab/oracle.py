@@ -75,7 +75,4 @@ class _MultiRateOracle:
         """No-op."""
 
 
-HARNESS_POLICIES = {"oracle_mpc": OracleMPC}
-"""Reference rows only the harness can build (they need the plant): name -> class."""
-
-__all__ = ["OracleMPC", "HARNESS_POLICIES"]
+__all__ = ["OracleMPC"]

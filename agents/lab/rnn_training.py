@@ -377,3 +377,37 @@ def train_fnn(states: np.ndarray, inputs: np.ndarray, episode_split: np.ndarray,
     cfg, states, inputs, split, stats, gen = _setup(states, inputs, episode_split, config, seed)
     model = FNNPredictor(cfg.subsystem, *stats, cfg.dt_s, cfg.fnn_hidden, generator=gen)
     return model, _fit(model, states, inputs, split, cfg, seed, progress, "fnn", open_loop)
+
+
+def fit_and_save(data, subsystem: str, out_dir, seed: int = 0, max_time_s: float = 240.0, command: str = "",
+                 open_loop_weight: float = 0.0, fnn: bool = True,
+                 progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Train one subsystem's RNN (and, with ``fnn``, the Fig. 9 FNN baseline) on the data set ``data``
+    (``.npz`` of ``generate-data``) and save ``<out_dir>/rnn_<subsystem>`` (and ``fnn_<subsystem>``),
+    safetensors + JSON with the training report and provenance; returns the RNN's report dict
+    (``paths``, ``wall_time_s``, ``cpu_time_s`` added). ``progress`` gets ``train_rnn``'s per-epoch info."""
+    from pathlib import Path
+
+    states, inputs, split = load_sequences(data, subsystem)
+    open_loop = load_episode_info(data, len(states), inputs.shape[1])["open_loop"]
+    cfg = RNNTrainConfig(subsystem=subsystem, max_time_s=max_time_s, open_loop_weight=open_loop_weight)
+    t0, c0 = time.perf_counter(), time.process_time()
+    model, report = train_rnn(states, inputs, split, cfg, seed=seed, progress=progress, open_loop=open_loop)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rep = report.to_dict()
+    rep.pop("history", None)
+    provenance = {"training_data": {"path": str(data), "sha256": data_sha256(states, inputs, split),
+                                    "n_episodes": int(len(states))},
+                  "seed": int(seed), "command": command}
+    st, js = save_weights(Path(out_dir) / f"rnn_{subsystem}", model,
+                          {"training": rep, "wall_time_s": wall, "cpu_time_s": cpu, **provenance})
+    rep.update(paths=[str(st), str(js)], wall_time_s=wall, cpu_time_s=cpu)
+    if fnn:
+        c1 = time.process_time()
+        fnn_model, fnn_report = train_fnn(states, inputs, split, cfg, seed=seed, open_loop=open_loop)
+        frep = fnn_report.to_dict()
+        frep.pop("history", None)
+        paths = save_weights(Path(out_dir) / f"fnn_{subsystem}", fnn_model,
+                             {"training": frep, "cpu_time_s": time.process_time() - c1, **provenance})
+        rep["paths"] += [str(p) for p in paths]
+    return rep

@@ -16,7 +16,8 @@ LABELS = {"pid": "PID", "pid_translational": "PID (translational)", "mpc": "MPC 
           "mpc_fast_rate_limited": "MPC (20 Hz rotational MPC, Table 2 rates)",
           "mpc_paper": "MPC (paper: both 4 Hz)", "rnn_mpc_fast": "RNN-DE-MPC (20 Hz rotational MPC)",
           "rnn_mpc_paper": "RNN-DE-MPC (paper: both 4 Hz)",
-          "oracle_mpc": "oracle MPC (true plant + mean wind; reference, harness only)"}
+          "oracle_mpc": "oracle MPC (true plant + mean wind; reference, harness only)",
+          "rnn_mpc_identified": "RNN-DE-MPC identified on this plant (reference, harness only)"}
 """Display names of the registry's policies."""
 PAPER_TABLE4 = {"rnn_mpc": 1.3983, "mpc": 2.3453}
 """The paper's Table 4 (IAE of eq. 48, one run, no seeds stated)."""
