@@ -12,8 +12,8 @@ command prints a markdown table, writes ``<kind>.json`` (read by
   and the violations; with ``--policies`` one table of those. Per-seed records and summaries
   (``EvaluationResult.save``), Figs. 11-14 per controller of the first table and their overlay for
   the first seed, and Fig. 9 (``--fig9`` computes it; otherwise a current one in ``--out`` is reused).
-- ``quad-formation sweep`` (PID, MPC, RNN-DE-MPC; scales 0,0.5,1,1.5,2; seeds 0-2; ``results/sweep``):
-  IAE table and ``sweep_iae.png``.
+- ``quad-formation sweep`` (PID, MPC, RNN-DE-MPC with the shipped weights and identified on each plant,
+  the oracle MPC; scales 0,0.5,1,1.5,2; seeds 0-2; ``results/sweep``): IAE table and ``sweep_iae.png``.
 - ``quad-formation generalize`` (``GENERALIZATION_CASES``; seeds 0-2; ``results/generalize``): IAE table
   and ``generalize_iae.png``.
 
@@ -65,12 +65,15 @@ from .options import (
 
 
 def _policy_list(text: str) -> list[str]:
+    """Registry names, or the harness-only reference rows (``agents.lab.episodes.HARNESS_POLICIES``)."""
     from agents.base import POLICIES
+    from agents.lab.episodes import HARNESS_POLICIES
 
+    valid = {*POLICIES, *HARNESS_POLICIES}
     names = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [n for n in names if n not in POLICIES]
+    bad = [n for n in names if n not in valid]
     if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown policy {bad or text!r}; valid: {', '.join(sorted(POLICIES))}")
+        raise argparse.ArgumentTypeError(f"unknown policy {bad or text!r}; valid: {', '.join(sorted(valid))}")
     return names
 
 
