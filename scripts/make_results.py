@@ -2,8 +2,8 @@
 
 Usage::
 
-    nice -n 10 python scripts/make_results.py --run   # run the three experiments, then write the page
-    python scripts/make_results.py                    # only rebuild the page from the saved JSON
+    nice -n 10 python scripts/make_results.py --run --no-resume  # run the experiments, then write the page
+    python scripts/make_results.py                               # only rebuild the page from the saved JSON
 
 It reads the JSON files that the runs of ``RUNS`` write (``--run`` runs them first, through
 ``agents.cli.main`` and ``scripts/sweep_mpc_weights.py``):
@@ -294,8 +294,8 @@ def _short(v) -> str:
 def provenance(runs: dict[str, dict | None]) -> list[str]:
     out = ["## Reproducing", "", "The exact commands of the runs on this page (each recorded it in its JSON; run "
            "from the repository root, `nice -n 10` recommended on a shared machine), then "
-           "`python scripts/make_results.py` rebuilds the page; `nice -n 10 python scripts/make_results.py --run` "
-           "does all of it.", "", "```"]
+           "`python scripts/make_results.py` rebuilds the page; "
+           "`nice -n 10 python scripts/make_results.py --run --no-resume` does all of it.", "", "```"]
     for kind, data in runs.items():
         cmd = command(kind) if data is None else (data.get("command_line") or
                                                    data.get("settings", {}).get("command_line", command(kind)))
@@ -352,6 +352,9 @@ def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", action="store_true", help="run every experiment of RUNS first (long)")
+    parser.add_argument("--no-resume", action="store_true",
+                        help="with --run: fly every episode again (after a code change; stored episodes are "
+                             "keyed on settings, not on the code)")
     for kind, (folder, _, _) in RUNS.items():
         parser.add_argument(f"--{kind}", type=Path, default=ROOT / folder, metavar="DIR",
                             help=f"folder of {kind}.json (default: {folder})")
@@ -368,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
 
                 code = sweep_mpc_weights.main(["--out", str(folders[kind])])
             else:
-                code = cli_main([*argv, "--out", str(folders[kind])])
+                code = cli_main([*argv, "--out", str(folders[kind]), *(["--no-resume"] if args.no_resume else [])])
             if code != 0:
                 print(f"{kind} failed with exit code {code}", file=sys.stderr)
                 return code

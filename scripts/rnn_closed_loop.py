@@ -7,9 +7,9 @@ The README's table ("What the RNN learns here") comes from::
 For every plant-effects scale k (``PlantEffects.paper().scaled(k)``) it flies, on the same seeds and
 disturbance realizations, the conventional MPC, RNN-DE-MPC with the shipped RNN (law off and on),
 the harness-only oracle MPC (``agents.lab.oracle``) and, for the scales in ``--identify``, RNN-DE-MPC
-with an RNN identified on that plant (the dithered data set generated with those effects, one-step
-training, seed 0). It prints IAE (mean +- std), violations, and the paired ratio to the MPC with a 95 %
-t interval, and writes the per-seed values as JSON.
+with an RNN identified on that plant (``rnn_mpc_identified``, ``agents.lab.identified``: the shipped
+recipe run on data generated with those effects; cached). It prints IAE (mean +- std), violations,
+and the paired ratio to the MPC with a 95 % t interval, and writes the per-seed values as JSON.
 """
 
 from __future__ import annotations
@@ -17,20 +17,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from agents.cli.options import parse_seeds
-from agents.lab import datagen
 from agents.lab.compare import effects_overrides
 from agents.lab.evaluation import evaluate
-from agents.lab.rnn_training import RNNTrainConfig, load_sequences, train_rnn
 from agents.rnn import AdaptConfig
 from agents.rnn_mpc import RNNMPC
-from agents.weights_io import save_weights
-from quad_formation_env.params import PlantEffects
 
 
 def rnn_factory(adapt: bool, weights_dir: Path | None = None, name: str = "rnn_mpc"):
@@ -40,17 +35,6 @@ def rnn_factory(adapt: bool, weights_dir: Path | None = None, name: str = "rnn_m
 
     make.env_overrides, make.name = RNNMPC.env_overrides, name
     return make
-
-
-def identify(k: float, folder: Path) -> Path:
-    """RNN weights identified on the plant with effects x k (dithered set, seed 0, one-step loss)."""
-    cfg = datagen.DataConfig.dithered(env_overrides={"effects": PlantEffects.paper().scaled(k)})
-    data = datagen.save(*datagen.generate(cfg, seed=0), folder / f"data_k{k:g}.npz")[0]
-    wdir = folder / f"weights_k{k:g}"
-    for sub in ("translational", "rotational"):
-        model, rep = train_rnn(*load_sequences(data, sub), RNNTrainConfig(subsystem=sub), seed=0)
-        save_weights(wdir / f"rnn_{sub}", model, {"training": {"test_rmse": rep.test_rmse}, "effects_scale": k})
-    return wdir
 
 
 def paired(rows: dict, ref: str, name: str) -> str:
@@ -73,22 +57,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("results/rnn_closed_loop.json"))
     args = p.parse_args(argv)
     results: dict[str, dict] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for k in args.scales:
-            specs = {"mpc": "mpc", "rnn_mpc (law off)": rnn_factory(False), "rnn_mpc (law on)": rnn_factory(True),
-                     "oracle_mpc": "oracle_mpc"}
-            if k in args.identify:
-                specs["rnn_mpc (identified at this k)"] = rnn_factory(False, identify(k, Path(tmp)))
-            rows = {}
-            for name, spec in specs.items():
-                r = evaluate(spec, "paper", args.seeds, {**effects_overrides(k), "duration_s": args.duration},
-                             record=False)
-                rows[name] = {"iae": r.metric("iae").tolist(), "violations": r.metric("violations").tolist()}
-                iae = r.metric("iae")
-                std = iae.std(ddof=1) if len(iae) > 1 else 0.0
-                print(f"k={k:g} {name:32s} IAE {iae.mean():.3f} +- {std:.3f}  violations "
-                      f"{r.metric('violations').mean():.0f}  / MPC {paired(rows, 'mpc', name)}", flush=True)
-            results[f"k={k:g}"] = rows
+    for k in args.scales:
+        specs = {"mpc": "mpc", "rnn_mpc (law off)": rnn_factory(False), "rnn_mpc (law on)": rnn_factory(True),
+                 "oracle_mpc": "oracle_mpc"}
+        if k in args.identify:
+            specs["rnn_mpc (identified at this k)"] = "rnn_mpc_identified"
+        rows = {}
+        for name, spec in specs.items():
+            r = evaluate(spec, "paper", args.seeds, {**effects_overrides(k), "duration_s": args.duration},
+                         record=False)
+            rows[name] = {"iae": r.metric("iae").tolist(), "violations": r.metric("violations").tolist()}
+            iae = r.metric("iae")
+            std = iae.std(ddof=1) if len(iae) > 1 else 0.0
+            print(f"k={k:g} {name:32s} IAE {iae.mean():.3f} +- {std:.3f}  violations "
+                  f"{r.metric('violations').mean():.0f}  / MPC {paired(rows, 'mpc', name)}", flush=True)
+        results[f"k={k:g}"] = rows
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"seeds": args.seeds, "duration_s": args.duration, "results": results}, indent=1))
     print(f"wrote {args.out}")
