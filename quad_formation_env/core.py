@@ -339,6 +339,8 @@ class SwarmCore:
         self._was_reset = np.zeros(m, dtype=bool)
         self._all_reset = False
         self._alive_next, self._clipped_actions = np.zeros((m, n), dtype=bool), np.zeros_like(self.prev_actions)
+        self._scratch: Outputs | None = None  # observe(zero_others=False)'s reused outputs
+        self._last_step: tuple[Outputs, dict] | None = None
         self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
         self._bind_kernels()
 
@@ -354,7 +356,8 @@ class SwarmCore:
 
     def __getstate__(self) -> dict:
         """Picklable (process pools, Ray, SuperSuit copy envs): compiled entry points are rebound on load."""
-        return {k: v for k, v in self.__dict__.items() if k not in self._ENTRY_POINTS}
+        return {k: (None if k in ("_scratch", "_last_step") else v) for k, v in self.__dict__.items()
+                if k not in self._ENTRY_POINTS}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -363,7 +366,7 @@ class SwarmCore:
     # ------------------------------------------------------------ reset / observe
 
     def reset(self, rngs: Sequence[np.random.Generator | None], mask: np.ndarray | None = None,
-              zero_others: bool = True) -> dict:
+              zero_others: bool = True, into_step: bool = False) -> dict:
         """Start new episodes for the swarms in ``mask`` (default all), each with its generator.
 
         Each generator gives the initial-position spread ``(N, 3)``, then the episode key.
@@ -371,8 +374,11 @@ class SwarmCore:
             rngs: M entries; ``rngs[m]`` is used (and kept for the episode) where ``mask[m]``.
             mask: (M,) bool.
             zero_others: as for ``observe``.
+            into_step: write the new episodes' rows into the arrays the last ``step`` returned
+                instead (an autoreset): ``obs``, the references, zero reward terms, counts and
+                crash codes, no termination; ``time_s`` of the result is fresh.
         Returns:
-            ``observe(mask, zero_others)``.
+            ``observe(mask, zero_others)``, or with ``into_step`` the last step's dict.
         """
         mask = np.ones(self.batch_size, bool) if mask is None else np.asarray(mask, dtype=bool).reshape(self.batch_size)
         if len(rngs) != self.batch_size:
@@ -382,12 +388,19 @@ class SwarmCore:
             rng = rngs[m]
             if not isinstance(rng, np.random.Generator):
                 raise ValueError(f"reset of swarm {m} needs a numpy.random.Generator, got {type(rng).__name__}")
-            spread[m] = rng.standard_normal((self.n_quads, 3))
+            rng.standard_normal(out=spread[m])  # the same draws as standard_normal((N, 3)), no temporary
             self.keys[m] = episode_key(rng)
             self.rngs[m] = rng
         self._reset(self._consts, self._swarms, mask, spread)
         self._was_reset |= mask
         self._all_reset = bool(self._was_reset.all())
+        if into_step:
+            if self._last_step is None:
+                raise RuntimeError("reset(into_step=True) needs a step() before it")
+            out, result = self._last_step
+            self._observe(self._consts, self._swarms, mask, out)
+            result["time_s"] = self.step_count * self.dt_s
+            return result
         return self.observe(mask, zero_others)
 
     def observe(self, mask: np.ndarray | None = None, zero_others: bool = True) -> dict[str, np.ndarray]:
@@ -395,10 +408,17 @@ class SwarmCore:
 
         Returns ``obs (M, N, D)`` float32, ``ref_position``, ``path_position``,
         ``attitude_ref`` ``(M, N, 3)`` and ``time_s (M,)``; rows of swarms outside ``mask``
-        (default: all swarms) are zero, or undefined with ``zero_others=False`` (for callers
-        that read the masked rows only: it skips zero-filling M-sized arrays)."""
+        (default: all swarms) are zero. With ``zero_others=False`` (for callers that copy the
+        masked rows out, e.g. an autoreset) the other rows are undefined and the arrays are
+        scratch the next such call overwrites: no M-sized allocation (fresh pages cost page
+        faults) and no fill."""
         mask = np.ones(self.batch_size, bool) if mask is None else mask
-        out = self._outputs(np.zeros if zero_others and not mask.all() else np.empty)  # no other rows: no fill
+        if zero_others:
+            out = self._outputs(np.zeros if not mask.all() else np.empty)  # no other rows: no fill
+        else:
+            if self._scratch is None:
+                self._scratch = self._outputs()
+            out = self._scratch
         self._observe(self._consts, self._swarms, mask, out)  # writes only ``out``
         return {"obs": out.obs, "ref_position": out.ref_position, "path_position": out.path_position,
                 "attitude_ref": out.attitude_ref, "time_s": self.step_count * self.dt_s}
@@ -445,13 +465,15 @@ class SwarmCore:
         else:
             self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
         self.alive[:] = out.alive_out
-        return {
+        result = {
             "obs": out.obs, "rewards": out.rewards, "reward_terms": out.reward_terms, "terminated": out.terminated,
             "truncated": out.truncated, "counts": out.counts, "crash_reason": out.crash_reason,
             "ref_position": out.ref_position, "path_position": out.path_position, "attitude_ref": out.attitude_ref,
             "preview_position": out.preview_position, "time_s": self.step_count * self.dt_s,
             "clipped": out.clipped, "applied": out.applied, "stepped": live,
         }
+        self._last_step = (out, result)  # reset(into_step=True) writes into these
+        return result
 
     # ------------------------------------------------------------ internals
 

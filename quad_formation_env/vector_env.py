@@ -41,6 +41,7 @@ every key of the single env's info.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -49,11 +50,13 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import njit
 
 from .config import EnvConfig, config_keywords, make_config, unexpected_keywords
-from .core import SwarmCore, from_normalized
+from .core import SwarmCore
+from .jit import LEAF
 from .observations import OBS_BOUND
-from .rewards import INFO_REWARD_KEYS, team_reward
+from .rewards import INFO_REWARD_KEYS
 
 
 def make_env_config(scenario: str = "paper", config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
@@ -97,10 +100,11 @@ class SwarmBatch:
 
     def reset(
         self, seed: int | Sequence[int | None] | None = None, mask: np.ndarray | None = None,
-        zero_others: bool = True,
+        zero_others: bool = True, into_step: bool = False,
     ) -> dict[str, np.ndarray]:
-        """Reset the swarms in ``mask`` (default all); returns ``core.observe(mask, zero_others)``
-        (other rows zero, or undefined with ``zero_others=False``).
+        """Reset the swarms in ``mask`` (default all); returns ``core.reset``'s dict: ``observe(mask,
+        zero_others)`` (other rows zero, or undefined with ``zero_others=False``), or with
+        ``into_step`` the last step's arrays with the masked rows overwritten (an autoreset).
 
         ``seed``: int s (swarm m gets s + m), a list of M seeds, or None (keep generators)."""
         m = self.num_envs
@@ -113,7 +117,7 @@ class SwarmBatch:
                 self.seeds[i] = int(s)
             elif self.rngs[i] is None:
                 self.rngs[i], _ = seeding.np_random()
-        return self.core.reset(self.rngs, mask, zero_others)
+        return self.core.reset(self.rngs, mask, zero_others, into_step)
 
     def freeze(self, mask: np.ndarray) -> None:
         """Mark every quad of the swarms in ``mask (M,)`` done, so the next ``core.step`` leaves
@@ -191,58 +195,47 @@ class QuadFormationVectorEnv(VectorEnv):
         self._obs = self._obs.copy()  # the array a previous step returned stays the user's
         self._obs[mask] = out["obs"].reshape(self.num_envs, -1)[mask]
         self._was_reset = True
-        return self._obs.copy(), {"agents": self._agent_infos(None, None, out, mask), "_agents": mask.copy()}
+        m, n = self.num_envs, self._n
+        zeros = {"reward_terms": np.zeros((m, n, len(INFO_REWARD_KEYS))), "applied": np.zeros((m, n, 4)),
+                 "clipped": np.zeros((m, n), bool), "counts": np.zeros((m, n, 3), np.int64),
+                 "crash_reason": np.zeros((m, n), np.int64)}
+        return self._obs.copy(), {"agents": self._agent_infos({**zeros, **out}, mask), "_agents": mask.copy()}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env with normalized actions ``(M, N A)``; NEXT_STEP autoreset."""
         if not self._was_reset:
             raise RuntimeError("step() called before reset(); call reset() first")
-        m = self.num_envs
+        m, n, a = self.num_envs, self._n, self._a
         try:
             act = np.asarray(actions, dtype=np.float64)
         except (TypeError, ValueError) as e:
-            raise ValueError(f"actions must be numeric with shape {(m, self._n * self._a)}: {e}") from e
-        if act.shape != (m, self._n * self._a):
-            raise ValueError(f"actions must have shape {(m, self._n * self._a)} (num_envs x N x A), got {act.shape}")
-        resetting = self._autoreset.copy()
-        stepping = ~resetting
-        act3 = act.reshape(m, self._n, self._a)
-        norm_clipped = (np.abs(act3) > 1.0).any(-1)
-        phys = from_normalized(act3, self.batch.core.action_low, self.batch.core.action_high)
-        if resetting.any():
+            raise ValueError(f"actions must be numeric with shape {(m, n * a)}: {e}") from e
+        if act.shape != (m, n * a):
+            raise ValueError(f"actions must have shape {(m, n * a)} (num_envs x N x A), got {act.shape}")
+        core = self.batch.core
+        resetting = self._autoreset
+        phys, norm_clipped = np.empty((m, n, a)), np.empty((m, n), dtype=bool)
+        _actions_nb(np.ascontiguousarray(act), core.action_low, core.action_high, resetting, core.prev_actions, phys,
+                    norm_clipped)
+        any_reset = bool(resetting.any())
+        if any_reset:
             self.batch.freeze(resetting)
-            phys[resetting] = self.batch.core.prev_actions[resetting]
         out = self.batch.step(phys)
-        out["clipped"] = out["clipped"] | norm_clipped  # as the single env's per-agent flag
-        rewards = np.zeros(m)
-        terminated = np.zeros(m, dtype=bool)
-        truncated = np.zeros(m, dtype=bool)
-        rewards[stepping] = team_reward(out["rewards"])[stepping]  # as the team env's total
-        term = out["terminated"].any(-1)
-        trunc = out["truncated"].any(-1) & ~term
-        self._elapsed[stepping] += 1
-        if self.max_episode_steps is not None:
-            trunc = trunc | (self._elapsed >= self.max_episode_steps)
-        terminated[stepping] = term[stepping]
-        truncated[stepping] = trunc[stepping]
+        if any_reset:  # the reset observation, references and zero terms go into the step's rows
+            out = self.batch.reset(None, resetting, into_step=True)
+        rewards, terminated, truncated = np.empty(m), np.empty(m, dtype=bool), np.empty(m, dtype=bool)
+        team, clipped_any = np.empty((m, len(INFO_REWARD_KEYS))), np.empty(m, dtype=bool)
+        limit = -1 if self.max_episode_steps is None else self.max_episode_steps
+        _outcome_nb(out["rewards"], out["reward_terms"], out["terminated"], out["truncated"], out["clipped"],
+                    norm_clipped, resetting, self._elapsed, limit, rewards, terminated, truncated, team, clipped_any)
         obs = out["obs"].reshape(m, -1)  # fresh per step: returned without a copy
-        infos: dict[str, Any] = {}
-        rout = None
-        if resetting.any():
-            rout = self.batch.reset(None, resetting, zero_others=False)  # only its resetting rows are read
-            self._elapsed[resetting] = 0
-            obs[resetting] = rout["obs"].reshape(m, -1)[resetting]
-        infos["agents"] = self._agent_infos(out if stepping.any() else None, stepping, rout, resetting)
-        infos["_agents"] = np.ones(m, dtype=bool)
-        if stepping.any():
-            team = out["reward_terms"][:, 0].copy()
-            for i in range(1, self._n):  # agent order, as team_reward
-                team = team + out["reward_terms"][:, i]
-            team[resetting] = 0.0
+        stepping = ~resetting
+        infos: dict[str, Any] = {"agents": self._agent_infos(out, stepping | resetting), "_agents": np.ones(m, bool)}
+        if not resetting.all():
             mask = _shared_mask(stepping)
             for t, name in enumerate(INFO_REWARD_KEYS):
                 infos[name], infos[f"_{name}"] = team[:, t], mask
-            infos["action_clipped"], infos["_action_clipped"] = out["clipped"].any(-1) & stepping, mask
+            infos["action_clipped"], infos["_action_clipped"] = clipped_any, mask
         self._autoreset = terminated | truncated
         self._obs = obs
         return obs, rewards, terminated, truncated, infos
@@ -252,56 +245,102 @@ class QuadFormationVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------ infos
 
-    def _agent_infos(self, step_out: dict | None, step_mask: np.ndarray | None, reset_out: dict | None,
-                     reset_mask: np.ndarray | None) -> dict:
-        """Per-agent infos of the single env, batched as ``VectorEnv._add_info`` batches them:
-        step infos where ``step_mask``, reset infos (zero terms, no crash) where ``reset_mask``,
-        zero with a False mask elsewhere. Values are views of per-step ``(M, N, ...)`` arrays;
-        the ``_key`` masks are one read-only array."""
-        m, n = self.num_envs, self._n
-        none = np.zeros(m, dtype=bool)
-        step_mask = none if step_out is None else step_mask
-        reset_mask = none if reset_out is None else reset_mask
-        all_step = bool(step_mask.all())
-        idle = ~step_mask
-
-        def merged(key, shape, dtype, from_reset=False) -> np.ndarray:
-            """(M, ...) step values where step_mask, reset values where reset_mask, zeros elsewhere
-            (in place in the step's fresh output array)."""
-            if all_step:
-                return step_out[key]
-            if step_out is None:
-                arr = np.zeros(shape, dtype=dtype)
-            else:
-                arr = step_out[key]
-                arr[idle] = 0
-            if from_reset and reset_mask.any():
-                arr[reset_mask] = reset_out[key][reset_mask]
-            return arr
-
-        terms = merged("reward_terms", (m, n, len(INFO_REWARD_KEYS)), np.float64)
-        applied = merged("applied", (m, n, 4), np.float64)
-        clipped = merged("clipped", (m, n), np.bool_)
-        counts = merged("counts", (m, n, 3), np.int64)
-        crash = merged("crash_reason", (m, n), np.int64)
-        time_s = merged("time_s", (m,), np.float64, True).astype(np.float64, copy=False)
-        refs = {k: merged(k, (m, n, 3), np.float64, True) for k in ("ref_position", "path_position", "attitude_ref")}
-        present = _shared_mask(step_mask | reset_mask)
+    def _agent_infos(self, out: dict, present: np.ndarray) -> dict:
+        """Per-agent infos of the single env, batched as ``VectorEnv._add_info`` batches them, from the
+        ``(M, N, ...)`` arrays of ``out`` (a step's, with reset rows written in, or a reset's with zero
+        terms): rows where ``present``, zero with a False mask elsewhere. Values are views; the ``_key``
+        masks are one read-only array."""
+        absent = ~present
+        if absent.any():  # rows of sub-envs not in this reset: zero, as _add_info leaves them
+            out = {k: _zero_rows(out[k], absent) for k in _INFO_ARRAYS}
+        terms, counts, refs = out["reward_terms"], out["counts"], [(k, out[k]) for k in _REF_KEYS]
+        mask = _shared_mask(present)
+        time_s = out["time_s"].astype(np.float64, copy=False)
         infos: dict[str, Any] = {}
         for i, agent in enumerate(self._agents):
             d: dict[str, Any] = {name: terms[:, i, t] for t, name in enumerate(INFO_REWARD_KEYS)}
-            d["applied_action"] = applied[:, i]
-            d["action_clipped"] = clipped[:, i]
+            d["applied_action"] = out["applied"][:, i]
+            d["action_clipped"] = out["clipped"][:, i]
             for c, key in enumerate(("collisions", "comm_losses", "violations")):
                 d[key] = counts[:, i, c]
-            d["crash_reason"] = crash[:, i]
+            d["crash_reason"] = out["crash_reason"][:, i]
             d["time_s"] = time_s
-            for key, arr in refs.items():
+            for key, arr in refs:
                 d[key] = arr[:, i]
-            d.update({f"_{key}": present for key in list(d)})
+            d.update(dict.fromkeys(_MASK_KEYS, mask))
             infos[agent] = d
-            infos[f"_{agent}"] = present
+            infos[f"_{agent}"] = mask
         return infos
+
+
+_REF_KEYS = ("ref_position", "path_position", "attitude_ref")
+_INFO_ARRAYS = ("reward_terms", "applied", "clipped", "counts", "crash_reason", "time_s", *_REF_KEYS)
+"""The arrays of a step's (or reset's) dict the per-agent infos are views of."""
+_AGENT_INFO_KEYS = (*INFO_REWARD_KEYS, "applied_action", "action_clipped", "collisions", "comm_losses", "violations",
+                    "crash_reason", "time_s", *_REF_KEYS)
+_MASK_KEYS = tuple(f"_{k}" for k in _AGENT_INFO_KEYS)
+
+
+def _zero_rows(arr: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    arr = arr.copy()
+    arr[rows] = 0
+    return arr
+
+
+@njit(**LEAF)
+def _actions_nb(act, low, high, resetting, prev, phys, norm_clipped):
+    """Normalized ``act (M, N A)`` -> physical ``phys (M, N, A)`` as ``actions.from_normalized`` (non-finite
+    values pass through), the previous actions for the sub-envs in ``resetting``; ``norm_clipped (M, N)``:
+    a component outside [-1, 1]."""
+    m_envs, n, a = phys.shape
+    for m in range(m_envs):
+        for i in range(n):
+            flag = False
+            for j in range(a):
+                x = act[m, i * a + j]
+                flag = flag or abs(x) > 1.0
+                if resetting[m]:
+                    phys[m, i, j] = prev[m, i, j]
+                elif math.isfinite(x):
+                    phys[m, i, j] = (high[j] + low[j]) / 2 + (high[j] - low[j]) / 2 * min(max(x, -1.0), 1.0)
+                else:
+                    phys[m, i, j] = x
+            norm_clipped[m, i] = flag
+
+
+@njit(**LEAF)
+def _outcome_nb(agent_rewards, terms, agent_term, agent_trunc, clipped, norm_clipped, resetting, elapsed, limit,
+                rewards, terminated, truncated, team, clipped_any):
+    """The team outcome per sub-env: reward (``rewards.team_reward``: agent order), terminated (any quad
+    crashed), truncated (the scenario's end or ``limit`` steps, not terminated), team reward terms
+    ``team (M, T)`` and ``clipped_any``; zero / False for the sub-envs in ``resetting``. Advances
+    ``elapsed``; ORs ``norm_clipped`` into the per-agent ``clipped`` of stepping sub-envs."""
+    m_envs, n = agent_rewards.shape
+    for m in range(m_envs):
+        if resetting[m]:
+            elapsed[m] = 0
+            rewards[m] = 0.0
+            terminated[m] = truncated[m] = clipped_any[m] = False
+            for t in range(team.shape[1]):
+                team[m, t] = 0.0
+            continue
+        total, term, trunc, any_clip = 0.0, False, False, False
+        for i in range(n):
+            total = total + agent_rewards[m, i]
+            term = term or agent_term[m, i]
+            trunc = trunc or agent_trunc[m, i]
+            clipped[m, i] = clipped[m, i] or norm_clipped[m, i]
+            any_clip = any_clip or clipped[m, i]
+        elapsed[m] += 1
+        rewards[m] = total
+        terminated[m] = term
+        truncated[m] = (trunc and not term) or (limit >= 0 and elapsed[m] >= limit)  # a time limit: always
+        clipped_any[m] = any_clip
+        for t in range(team.shape[1]):
+            v = terms[m, 0, t]
+            for i in range(1, n):
+                v = v + terms[m, i, t]
+            team[m, t] = v
 
 
 def _shared_mask(mask: np.ndarray) -> np.ndarray:

@@ -84,20 +84,38 @@ def test_move_scale(config):
     assert p.arm_m * rot20[0] / p.ixx * 0.05 ** 2 / 2 == pytest.approx(1.0)
 
 
-def test_lqr_terminal_is_the_riccati_cost_to_go(config):
-    """Per axis P solves the discrete Riccati equation of the sampled double integrator; scale 0: none."""
-    m = MPCConfig()
+@pytest.mark.parametrize("tilt_lag", ["trapezoid", "delay", "none"])
+def test_lqr_terminal_is_the_cost_to_go_of_the_mpc_model(config, tilt_lag):
+    """Per axis, [e, e_v] P [e, e_v] is the cost the best input sequence pays from that error on, with
+    the MPC's stage cost (q e^2 + q_v e_v^2 + rho r (a(k) - a(k-1))^2) and the period acceleration the
+    tilt lag makes of the inputs; checked by rolling the closed loop out. Scale 0: no terminal cost."""
+    m = MPCConfig(tilt_lag=tilt_lag)
     scale, _ = move_scale(config, m.max_tilt_rad)
     p3 = lqr_terminal(config, m, scale, T)
     assert np.all(lqr_terminal(config, MPCConfig(terminal_scale=0.0), scale, T) == 0)
-    a, b = np.array([[1, T], [0, 1]]), np.array([[T * T / 2], [T]])
-    for axis, acc, r_move in ((0, 9.81 * scale[1], m.r_translational[1]),
-                              (2, scale[0] / config.params.mass_kg, m.r_translational[0])):
+    lag = {"trapezoid": (0.5, 0.5), "delay": (1.0, 0.0), "none": (0.0, 1.0)}[tilt_lag]
+    for axis, acc, r_move, (c0, c1) in ((0, 9.81 * scale[1], m.r_translational[1], lag),
+                                        (2, scale[0] / config.params.mass_kg, m.r_translational[0], (0.0, 1.0))):
         pm = np.array([[p3[axis, 0], p3[axis, 1]], [p3[axis, 1], p3[axis, 2]]]) / m.terminal_scale
         assert np.all(np.linalg.eigvalsh(pm) > 0)
-        q, r = np.diag([1.0, m.q_velocity[axis]]), m.rho * r_move / acc ** 2
-        riccati = q + a.T @ pm @ a - a.T @ pm @ b @ np.linalg.inv(r + b.T @ pm @ b) @ b.T @ pm @ a
-        np.testing.assert_allclose(riccati, pm, rtol=1e-8)
+        q, qv, r = 1.0, m.q_velocity[axis], m.rho * r_move / acc ** 2
+        # the best input sequence from [e, e_v] = (1, -0.5), no pending acceleration: least squares in
+        # the accelerations a(0..n-1) of the cost of states 0..n (state 0's own term included, as in LQR)
+        n, e0 = 120, np.array([1.0, -0.5])
+        eye = np.eye(n)
+        lin, free_x = np.zeros((2, n)), e0.copy()  # state = free_x + lin @ a
+        rows, rhs = [], []
+        for k in range(n):
+            a_now, a_prev = eye[k], (eye[k - 1] if k else np.zeros(n))
+            acc_k = c0 * a_prev + c1 * a_now
+            lin = np.vstack([lin[0] + T * lin[1] + T * T / 2 * acc_k, lin[1] + T * acc_k])
+            free_x = np.array([free_x[0] + T * free_x[1], free_x[1]])
+            rows += [np.sqrt(q) * lin[0], np.sqrt(qv) * lin[1], np.sqrt(r) * (a_now - a_prev)]
+            rhs += [-np.sqrt(q) * free_x[0], -np.sqrt(qv) * free_x[1], 0.0]
+        rows, rhs = np.array(rows), np.array(rhs)
+        sol, *_ = np.linalg.lstsq(rows, rhs, rcond=None)
+        best = q * e0[0] ** 2 + qv * e0[1] ** 2 + float(np.sum((rows @ sol - rhs) ** 2))
+        np.testing.assert_allclose(e0 @ pm @ e0, best, rtol=1e-6)
 
 
 # ---------------------------------------------------------------- compiled cost vs reference
