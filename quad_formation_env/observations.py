@@ -30,6 +30,7 @@ replaced, so observations stay inside the declared space even after a blow-up.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,8 +51,9 @@ class ObservationLayout:
     n_quads: int
     preview_steps: int
 
-    @property
+    @functools.cached_property
     def sizes(self) -> dict[str, int]:
+        """Part name -> size, in order (computed once; do not modify)."""
         m = self.n_quads - 1
         return {
             "state": STATE_DIM,
@@ -69,8 +71,9 @@ class ObservationLayout:
             "time_left": 1,
         }
 
-    @property
+    @functools.cached_property
     def slices(self) -> dict[str, slice]:
+        """Part name -> slice of the observation (computed once; do not modify)."""
         out, start = {}, 0
         for name, size in self.sizes.items():
             out[name] = slice(start, start + size)

@@ -154,8 +154,8 @@ class SwarmVecEnv(VecEnv):
                         infos[j]["crash_reason"] = "cost_cap"
                     elif term[e, i]:
                         infos[j]["crash_reason"] = CRASH_REASONS[int(reasons[e, i])]
-            fresh = self.batch.reset(None, ended)
-            obs[dones] = self._observe(fresh["obs"])[dones]
+            fresh = self.batch.reset(None, ended, zero_others=False)  # only the ended swarms' rows are read
+            obs[dones] = self._observe(fresh["obs"][ended])
         return obs, rewards, dones, infos
 
     def close(self) -> None:
@@ -180,7 +180,8 @@ class SwarmVecEnv(VecEnv):
     # ------------------------------------------------------------ helpers
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
-        flat = obs.reshape(self.num_envs, -1)
+        """Slot observations ``(k * N, F)`` of swarm observations ``(k, N, D)``."""
+        flat = obs.reshape(-1, obs.shape[-1])
         return self.features(flat) if self.features else flat.copy()
 
 
