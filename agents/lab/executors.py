@@ -28,9 +28,11 @@ reported at once, never retried. ``make_executor(workers, ray, ray_address)`` pi
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import sys
+import threading
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -40,6 +42,22 @@ from typing import Any
 RAY_EXTRA = "pip install 'quad-formation[ray]'"
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
 """Environment variables set to 1 in worker processes (one core per worker)."""
+
+
+@contextlib.contextmanager
+def _one_thread_env():
+    """``THREAD_VARS`` set to 1 inside the block (for the processes started in it), restored after."""
+    saved = {v: os.environ.get(v) for v in THREAD_VARS}
+    try:
+        for var in THREAD_VARS:
+            os.environ[var] = "1"
+        yield
+    finally:
+        for var, old in saved.items():
+            if old is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = old
 
 
 class MissingExtraError(RuntimeError):
@@ -151,29 +169,51 @@ class ProcessExecutor:
 
             self._ctx.set_forkserver_preload(["torch", "agents.lab.episodes",
                                               *sorted({v.split(":")[0] for v in POLICIES.values()})])
+        self._method = method
         self._pool: list[_Worker] = []
+        self._starting: threading.Thread | None = None
+        self._start_error: BaseException | None = None
 
     def start(self) -> ProcessExecutor:
-        """Start every worker now (they import torch and the controllers while the caller sets up)."""
-        while len(self._pool) < self.workers:
-            self._pool.append(self._spawn())
+        """Start every worker now, in the background: the forkserver imports torch and the controllers
+        (~2 s) while the caller sets up; ``imap`` waits for them (measured: ``compare`` with 2 workers
+        14.7 -> 13.4 s here, as the parent's own set-up no longer waits behind the preload)."""
+        if self._starting is None and len(self._pool) < self.workers:
+            if self._method == "forkserver":
+                with _one_thread_env():  # the server, and every worker forked from it, sees these
+                    from multiprocessing import forkserver
+
+                    forkserver.ensure_running()  # launches the server; its preload runs meanwhile
+
+            def fill() -> None:
+                try:
+                    while len(self._pool) < self.workers:
+                        self._pool.append(self._spawn())
+                except BaseException as e:  # noqa: BLE001 -- raised again by the first imap
+                    self._start_error = e
+
+            self._starting = threading.Thread(target=fill, name="quad-formation-workers", daemon=True)
+            self._starting.start()
         return self
 
+    def _started(self) -> None:
+        """Wait for a background ``start``; raise what it raised."""
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
+            if self._start_error is not None:
+                error, self._start_error = self._start_error, None
+                raise error
+
     def _spawn(self) -> _Worker:
-        saved = {v: os.environ.get(v) for v in THREAD_VARS}
-        try:
-            for var in THREAD_VARS:
-                os.environ[var] = "1"
+        if self._method == "forkserver":  # forked from the server, which was launched with one thread each
             return _Worker(self._ctx)
-        finally:
-            for var, old in saved.items():
-                if old is None:
-                    os.environ.pop(var, None)
-                else:
-                    os.environ[var] = old
+        with _one_thread_env():
+            return _Worker(self._ctx)
 
     def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
         tasks = list(tasks)
+        self._started()
         pending = list(range(len(tasks)))[::-1]  # popped from the end: task order
         attempts = [0] * len(tasks)
         while len(self._pool) < min(self.workers, len(tasks)):
@@ -222,6 +262,10 @@ class ProcessExecutor:
             raise
 
     def close(self, kill: bool = False) -> None:
+        try:
+            self._started()
+        except BaseException:  # noqa: BLE001 -- closing: a failed start leaves nothing to close
+            pass
         for w in self._pool:
             try:
                 if kill or w.task is not None:
