@@ -8,7 +8,9 @@
    (serial wall / wall), ratio (wall / serial wall), per-episode overhead ``(W wall_W - wall_1)
    / episodes`` (the core-seconds an episode costs beyond its serial share: worker or Ray
    start-up, transfers, the unbalanced tail), and whether the three ``compare.json`` agree
-   exactly (every metric but the measured ``ms_*`` times).
+   exactly (every metric but the measured ``ms_*`` times). Then the co-run slowdown: half the
+   seeds serial alone, and both halves serial at once in two processes; 2 workers cannot beat
+   half the slowdown (two processes on this VM's two vCPUs run slower than one alone).
 2. **RL sampling** (agent-steps per second of wall time): RLlib's PPO env runners
    (``agents.lab.rllib_training``: the shared policy on ``ParallelPettingZooEnv``) with 1 and 2
    env runners, each runner sampling ``--scale-rl-steps`` agent-steps per round (median of
@@ -95,9 +97,38 @@ def _compare(args) -> dict:
             out[f"{name}_speedup"] = serial / out[f"{name}_wall_s"]
             out[f"{name}_overhead_per_episode_s"] = (workers * out[f"{name}_wall_s"] - serial) / n
         out["identical_results"] = results["workers2"] == results["serial"] == results["ray2"]
+        out.update(_co_run(base, seeds, env, tmp))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _co_run(base: list[str], seeds: str, env: dict, tmp: Path) -> dict:
+    """What two busy cores give this workload: the first half of the seeds serial alone, then both
+    halves serial at the same time (two processes). ``co_run_slowdown`` = their mean wall / the lone
+    one's; 2 workers cannot beat ``co_run_slowdown / 2`` of the serial wall, start-up aside."""
+    from agents.cli.options import parse_seeds
+
+    found = parse_seeds(seeds)
+    if len(found) < 2:
+        return {}
+    half = len(found) // 2
+    parts = [",".join(map(str, found[:half])), ",".join(map(str, found[half:2 * half]))]
+
+    def cmd(part: str, name: str) -> list[str]:
+        return [*base[:4], "--seeds", part, *base[6:], "--out", str(tmp / name), "--workers", "1"]
+
+    t0 = time.perf_counter()
+    subprocess.run(cmd(parts[0], "alone"), env=env, capture_output=True, check=True, cwd=ROOT)
+    alone = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen(cmd(part, f"together{k}"), env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, cwd=ROOT) for k, part in enumerate(parts)]
+    walls = []
+    for proc in procs:
+        proc.wait()
+        walls.append(time.perf_counter() - t0)
+    return {"co_run_alone_s": alone, "co_run_together_s": walls, "co_run_slowdown": statistics.mean(walls) / alone}
 
 
 def _rllib(steps: int, repeats: int) -> dict:
@@ -193,6 +224,12 @@ def rows(result: dict) -> list[tuple[str, str]]:
                          f"overhead {result[f'{name}_overhead_per_episode_s']:.2f} s per episode")
             r.append((f"compare {label}", text))
         r.append(("results identical (all but ms_* times)", str(result["identical_results"])))
+        if "co_run_slowdown" in result:
+            together = " and ".join(f"{w:.1f}" for w in result["co_run_together_s"])
+            r.append(("half the seeds serial, alone / two halves at once",
+                      f"{result['co_run_alone_s']:.1f} s / {together} s: co-run slowdown "
+                      f"{result['co_run_slowdown']:.2f}, so 2 workers >= "
+                      f"{result['co_run_slowdown'] / 2:.2f}x serial before any start-up"))
     if "sb3_adapter_agent_steps_per_s" in result:
         r.append(("SB3 PPO policy + SwarmVecEnv(16) sampling",
                   f"{result['sb3_adapter_agent_steps_per_s']:,.0f} agent-steps/s (load {result['sb3_load']:.1f})"))
