@@ -177,10 +177,13 @@ def run_studies(plans: Sequence[tuple[str, Sequence[Case], Sequence[str], dict[s
     the wall time of the whole run."""
     from quad_formation_env.config import make_config
 
-    from .episodes import EpisodeStore, EpisodeTask, Failure, run_episodes
+    from .episodes import EpisodeStore, EpisodeTask, Failure, run_episodes, warm_up
     from .evaluation import EvaluationResult, aggregate, resolve_policy
 
     t0 = time.perf_counter()
+    if hasattr(executor, "warm"):  # workers load their kernels and weights while this process probes
+        executor.warm(warm_up, [EpisodeTask(pol, case.scenario, 0, dict(case.overrides), {}, False, None)
+                                for _, cases, policies, _ in plans for case in cases for pol in policies])
     studies, jobs = [], []
     for kind, cases, policies, settings in plans:
         study = Study(kind, list(cases), list(policies), [int(s) for s in seeds], settings=dict(settings or {}),

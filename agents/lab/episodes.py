@@ -259,6 +259,33 @@ def fly(task: EpisodeTask):
         env.close()
 
 
+def warm_up(tasks: Sequence[EpisodeTask]) -> None:
+    """Build each task's env and policy and fly two steps, once per (policy, scenario): loads the
+    compiled kernels and the weights a worker needs before its first episode (``ProcessExecutor.warm``).
+    Changes no result: every episode builds its own env and policy. Failures are left to the episode."""
+    seen = set()
+    for task in tasks:
+        key = (repr(task.policy), task.scenario)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            _, factory, env_overrides = resolve_policy(task.policy)
+            kwargs = dict(task.policy_kwargs)
+            config = build_config(task.scenario, task.overrides, dict(env_overrides(**kwargs)))
+            env = QuadFormationParallelEnv(config=config)
+            try:
+                policy = build_policy(factory, config, kwargs)
+                obs, _ = env.reset(seed=0)
+                policy.reset(seed=0)
+                for _ in range(2):
+                    obs, *_ = env.step(policy.act(obs))
+            finally:
+                env.close()
+        except Exception:  # noqa: BLE001, S112 -- the episode itself reports what fails
+            continue
+
+
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """``write(tmp)`` then rename ``tmp`` to ``path`` (same folder, so the rename is atomic)."""
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")

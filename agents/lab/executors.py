@@ -144,6 +144,10 @@ def _worker_main(conn) -> None:
             conn.send((index, False, detail))
 
 
+_WARM = -1
+"""Task index of a ``ProcessExecutor.warm`` message."""
+
+
 class _Worker:
     def __init__(self, ctx) -> None:
         self.conn, child = ctx.Pipe()
@@ -173,6 +177,8 @@ class ProcessExecutor:
         self._pool: list[_Worker] = []
         self._starting: threading.Thread | None = None
         self._start_error: BaseException | None = None
+        self._lock = threading.Lock()
+        self._warm_msg: tuple | None = None
 
     def start(self) -> ProcessExecutor:
         """Start every worker now, in the background: the forkserver imports torch and the controllers
@@ -188,7 +194,10 @@ class ProcessExecutor:
             def fill() -> None:
                 try:
                     while len(self._pool) < self.workers:
-                        self._pool.append(self._spawn())
+                        w = self._spawn()
+                        with self._lock:
+                            self._pool.append(w)
+                            self._send_warm(w)
                 except BaseException as e:  # noqa: BLE001 -- raised again by the first imap
                     self._start_error = e
 
@@ -211,6 +220,21 @@ class ProcessExecutor:
         with _one_thread_env():
             return _Worker(self._ctx)
 
+    def warm(self, fn: Callable[[Any], Any], arg: Any) -> None:
+        """Have every worker run ``fn(arg)`` before its first task, without waiting for the workers
+        or for it (e.g. ``episodes.warm_up``: they load their kernels while the caller sets up;
+        workers still starting get it when they are up). Its result and errors are dropped; a
+        worker that dies in it is replaced."""
+        with self._lock:
+            self._warm_msg = (_WARM, fn, arg)
+            for w in self._pool:
+                self._send_warm(w)
+
+    def _send_warm(self, w: _Worker) -> None:
+        if self._warm_msg is not None and w.task is None:
+            w.conn.send(self._warm_msg)
+            w.task = _WARM
+
     def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
         tasks = list(tasks)
         self._started()
@@ -218,7 +242,7 @@ class ProcessExecutor:
         attempts = [0] * len(tasks)
         while len(self._pool) < min(self.workers, len(tasks)):
             self._pool.append(self._spawn())
-        busy = 0
+        busy = sum(w.task is not None for w in self._pool)  # warming up
         try:
             while pending or busy:
                 for w in self._pool:
@@ -246,6 +270,11 @@ class ProcessExecutor:
                             got = None
                     w.task = None
                     busy -= 1
+                    if i == _WARM:  # done warming up (or died doing it: replaced, nothing to retry)
+                        if got is None:
+                            w.process.join(1.0)
+                            self._pool[self._pool.index(w)] = self._spawn()
+                        continue
                     if got is not None:
                         _, ok, value = got
                         yield Outcome(i, value if ok else None, None if ok else value, attempts[i])
