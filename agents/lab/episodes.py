@@ -245,16 +245,20 @@ def safe_name(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def fly(task: EpisodeTask):
-    """Fly one episode from scratch (fresh env and policy); returns an ``EpisodeResult``."""
+def _env_and_policy(task: EpisodeTask) -> tuple[QuadFormationParallelEnv, Callable[[], Policy]]:
+    """A fresh env for ``task`` and a builder of its fresh policy (called after the env exists)."""
     _, factory, env_overrides = resolve_policy(task.policy)
     kwargs = dict(task.policy_kwargs)
     config = build_config(task.scenario, task.overrides, dict(env_overrides(**kwargs)))
+    return QuadFormationParallelEnv(config=config), lambda: build_policy(factory, config, kwargs)
+
+
+def fly(task: EpisodeTask):
+    """Fly one episode from scratch (fresh env and policy); returns an ``EpisodeResult``."""
     grid_hz = task.grid_hz or make_config(task.scenario, **dict(task.overrides)).control_hz
-    env = QuadFormationParallelEnv(config=config)
+    env, policy = _env_and_policy(task)
     try:
-        policy = build_policy(factory, config, kwargs)
-        return run_episode(env, policy, task.seed, record=task.record, grid_hz=grid_hz)
+        return run_episode(env, policy(), task.seed, record=task.record, grid_hz=grid_hz)
     finally:
         env.close()
 
@@ -270,12 +274,9 @@ def warm_up(tasks: Sequence[EpisodeTask]) -> None:
             continue
         seen.add(key)
         try:
-            _, factory, env_overrides = resolve_policy(task.policy)
-            kwargs = dict(task.policy_kwargs)
-            config = build_config(task.scenario, task.overrides, dict(env_overrides(**kwargs)))
-            env = QuadFormationParallelEnv(config=config)
+            env, build = _env_and_policy(task)
             try:
-                policy = build_policy(factory, config, kwargs)
+                policy = build()
                 obs, _ = env.reset(seed=0)
                 policy.reset(seed=0)
                 for _ in range(2):
@@ -374,4 +375,5 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
 
 
 __all__ = ["atomic_write", "EpisodeResult", "EpisodeTask", "EpisodeStore", "Failure", "PolicySpec", "build_config",
-           "fly", "jsonable", "is_timing", "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name"]
+           "fly", "jsonable", "is_timing", "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name",
+           "warm_up"]

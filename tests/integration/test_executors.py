@@ -119,6 +119,28 @@ def test_a_dying_worker_is_retried_once_then_reported(tmp_path):
     assert serial == [Outcome(0, None, "ValueError: bad task", 1)]
 
 
+def _mark_pid(folder):
+    """A warm-up: leaves a file named after this worker's pid; a folder named "die" kills it."""
+    if Path(folder).name == "die":
+        os.kill(os.getpid(), signal.SIGKILL)
+    (Path(folder) / str(os.getpid())).write_text("warm")
+
+
+def test_warm_up_runs_once_per_worker_before_its_tasks(tmp_path):
+    with ProcessExecutor(2).start() as ex:  # warm is sent while the workers are still starting
+        ex.warm(_mark_pid, str(tmp_path))
+        outs = sorted(ex.imap(_dies_once, [(None, i) for i in range(6)]), key=lambda o: o.index)
+        assert [o.value for o in outs] == [0, 10, 20, 30, 40, 50]
+        assert sorted(int(f.name) for f in tmp_path.iterdir()) == sorted(w.process.pid for w in ex._pool)
+    dead = tmp_path / "die"
+    dead.mkdir()
+    with ProcessExecutor(2) as ex:  # a worker that dies warming up is replaced; no task is lost
+        ex.start()
+        ex.warm(_mark_pid, str(dead))
+        outs = sorted(ex.imap(_dies_once, [(None, i) for i in range(4)]), key=lambda o: o.index)
+        assert [o.value for o in outs] == [0, 10, 20, 30] and all(o.attempts == 1 for o in outs)
+
+
 def test_failed_episodes_are_reported_and_the_rest_goes_on(tmp_path):
     tasks = [EpisodeTask("pid", "paper", s, {"duration_s": 1.0}, {"gains": g}) for s, g in
              [(0, "tuned"), (1, "no_such_gains"), (2, "tuned")]]
