@@ -229,10 +229,10 @@ class QuadFormationVectorEnv(VectorEnv):
         _outcome_nb(out["rewards"], out["reward_terms"], out["terminated"], out["truncated"], out["clipped"],
                     norm_clipped, resetting, self._elapsed, limit, rewards, terminated, truncated, team, clipped_any)
         obs = out["obs"].reshape(m, -1)  # fresh per step: returned without a copy
-        stepping = ~resetting
-        infos: dict[str, Any] = {"agents": self._agent_infos(out, stepping | resetting), "_agents": np.ones(m, bool)}
+        every = np.ones(m, dtype=bool)  # each sub-env either stepped or reset: all have infos
+        infos: dict[str, Any] = {"agents": self._agent_infos(out, every), "_agents": every}
         if not resetting.all():
-            mask = _shared_mask(stepping)
+            mask = _shared_mask(~resetting)
             for t, name in enumerate(INFO_REWARD_KEYS):
                 infos[name], infos[f"_{name}"] = team[:, t], mask
             infos["action_clipped"], infos["_action_clipped"] = clipped_any, mask
