@@ -36,6 +36,8 @@ RATE_LIMITS = ("angles", "table2")
 
 FALLBACKS = ("hover", "previous", "best")
 TILT_LAGS = ("none", "delay", "trapezoid")
+TILT_LAG_WEIGHTS = {"none": (0.0, 1.0), "delay": (1.0, 0.0), "trapezoid": (0.5, 0.5)}
+"""``(c0, c1)``: a period's tilt is ``c0 u(k+j-1) + c1 u(k+j)`` (``mpc_cost.period_input``, ``lqr_terminal``)."""
 
 
 @dataclass(frozen=True)
@@ -270,7 +272,7 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     # translational inputs [U1, u_x, u_y] drive the axes (z, x, y); only the tilts lag
     acc_unit = {0: p.gravity_mps2 * du_scale[1], 1: p.gravity_mps2 * du_scale[2], 2: du_scale[0] / p.mass_kg}
     r_of = {0: mpc.r_translational[1], 1: mpc.r_translational[2], 2: mpc.r_translational[0]}
-    lag = {"none": (0.0, 1.0), "delay": (1.0, 0.0), "trapezoid": (0.5, 0.5)}[mpc.tilt_lag]
+    lag = TILT_LAG_WEIGHTS[mpc.tilt_lag]
     h = dt_s
     for axis in range(3):
         c0, c1 = lag if axis < 2 else (0.0, 1.0)

@@ -12,7 +12,7 @@ from agents import de
 from agents.base import make_policy
 from agents.mpc import ConventionalMPC, HierarchicalMPC, MPCConfig, PaperMPC, move_scale
 from agents.mpc_cost import SubsystemCost, settings_vector
-from agents.mpc_settings import hierarchy_config, lqr_terminal
+from agents.mpc_settings import TILT_LAG_WEIGHTS, TILT_LAGS, hierarchy_config, lqr_terminal
 from agents.predictors import NominalPredictor
 from quad_formation_env.config import make_config
 from quad_formation_env.observations import ObservationLayout
@@ -229,6 +229,9 @@ def test_tilt_lag_input_timing(mode, expected):
     out = np.empty((1, 3, 3))
     decode(0, pop, np.array([[0.0, -0.05, 0.07]]), w, out)
     np.testing.assert_allclose(out[0], expected)
+    c0, c1 = TILT_LAG_WEIGHTS[TILT_LAGS[mode]]  # the weights the LQR terminal cost assumes
+    tilts = np.array([[-0.05, 0.07], [0.1, 0.2], [0.3, 0.4], [0.3, 0.4]])  # the measured one, then u(k), u(k+1)...
+    np.testing.assert_allclose(out[0, :, 1:], c0 * tilts[:3] + c1 * tilts[1:])
     decode(1, pop, np.array([[0.0, -0.05, 0.07]]), w, out)  # no lag in the rotational subsystem
     np.testing.assert_allclose(out[0], [[20.0, 0.1, 0.2], [25.0, 0.3, 0.4], [25.0, 0.3, 0.4]])
 
