@@ -83,7 +83,6 @@ N_F_ZONES = 3
 N_CR_ZONES = 3
 N_ZONES = N_F_ZONES * N_CR_ZONES
 
-_JIT = JIT
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
@@ -362,14 +361,14 @@ class DEState(NamedTuple):
     tol: float
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def trials_nb(st, trial):
     """Steps 4-5 of one generation: the trials ``trial (P, NP, D)`` of the population ``st.pop``."""
     _make_trials(st.pop, st.costs, st.low, st.high, st.cum_mut, st.cum_zone, st.adaptive, st.f, st.cr, st.rng,
                  trial, st.mut, st.zone)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def select_nb(st, trial, trial_costs, g):
     """Steps 6-7 closing generation ``g`` (1-based) with the trials' costs; True: ``tol`` met everywhere."""
     return _select(st.pop, st.costs, trial, trial_costs, st.mut, st.zone, st.win_mut, st.win_zone,

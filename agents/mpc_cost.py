@@ -57,8 +57,6 @@ from quad_formation_env.state import wrap_angle_nb
 
 from .de import select_nb, trials_nb
 
-_JIT = JIT
-
 if (dynamics.TRANSLATIONAL_KIND, dynamics.ROTATIONAL_KIND) != (0, 1):  # fused_cost's literal call sites
     raise ImportError("agents.mpc_cost expects dynamics.TRANSLATIONAL_KIND == 0 and ROTATIONAL_KIND == 1")
 
@@ -99,7 +97,7 @@ def settings_vector(
     return w
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _sq_violation(v, lo, hi):
     """Squared distance of v outside [lo, hi] (the ``||a||^2_S(a) / s`` term of eq. 14)."""
     if v < lo:
@@ -109,7 +107,7 @@ def _sq_violation(v, lo, hi):
     return 0.0
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def candidate_cost(kind, cand, u_prev, ref, comp, pred, nb_pos, coll, comm, w, xlim, ulim, dulim):
     """``(cost, penalty)`` of one candidate ``cand (3 H_u,)``; ``pred (H_p, 6)`` its predicted states.
 
@@ -191,7 +189,7 @@ def candidate_cost(kind, cand, u_prev, ref, comp, pred, nb_pos, coll, comm, w, x
     return track + w[W_RHO] * move + w[W_S] * w[W_LAM] * pen_u + penalty, penalty
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def period_input(kind, cand, j, hu, lag, w, us):
     """Write the input ``us (3,)`` held over period ``j`` of candidate ``cand (3 H_u,)``.
 
@@ -225,7 +223,7 @@ def period_input(kind, cand, j, hu, lag, w, us):
             us[2] *= f
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def decode(kind, pop, lag, w, out):
     """Per-period input sequences ``out (P * NP, H_p, 3)`` of ``pop (P, NP, 3 H_u)`` (see :func:`period_input`)."""
     _decode_leaf(kind, pop, lag, w, out, np.empty(3))
@@ -258,7 +256,7 @@ def prediction_cost(kind, pop, pred, u_prev, ref, comp, nb_pos, coll, comm, w, x
             pen[p, i] = q
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def rollout(kind, x0, u_seq, n_pop, params, h, n_sub, pred):
     """Nominal-model states ``pred (P * NP, H_p, 6)`` for the per-period inputs ``u_seq (P * NP, H_p, 3)``
     (:func:`decode`), row ``b`` starting from ``x0[b // n_pop] (6,)``.
@@ -296,7 +294,7 @@ def _rollout_leaf(kind, x0, u_seq, n_pop, params, h, n_sub, pred, x, k, us, wind
                 pred[b, j, s] = x[s]
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def fused_cost(kind, pop, x0, lag, params, h, n_sub, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim, dulim,
                out, pen):
     """Costs ``out, pen (P, NP)`` with the nominal model rolled out in the same compiled call:
@@ -310,7 +308,7 @@ def fused_cost(kind, pop, x0, lag, params, h, n_sub, u_prev, ref, comp, nb_pos, 
     prediction_cost(kind, pop, pred, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim, dulim, out, pen)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def fused_evolve(st, n_gen, kind, x0, lag, params, h, n_sub, u_prev, ref, comp, nb_pos, coll, comm, w, xlim, ulim,
                  dulim):
     """``agents.de.minimize``'s generation loop over :func:`fused_cost` in one compiled call (the
@@ -353,9 +351,9 @@ class SubsystemCost:
         self.hp = int(w[W_HP])
         self.fused = fused and hasattr(predictor, "compiled_params")
         self.period_s = period_s
-        if not self.fused:
-            self.evolve = None  # minimize runs its Python loop around ``__call__``
-        else:
+        self.evolve = self._fused_evolve if self.fused else None
+        """``agents.de.minimize``'s hook: its loop in compiled code (fused path), else None (the Python loop)."""
+        if self.fused:
             self.params = np.ascontiguousarray(predictor.compiled_params, dtype=np.float64)
             self.n_sub = int(predictor.n_substeps)
             self.h = float(predictor.dt_s if period_s is None else period_s) / self.n_sub
@@ -370,8 +368,7 @@ class SubsystemCost:
                              self.comm[rows], self.w, self.xlim, self.ulim, self.dulim, self.agents[rows], self.fused,
                              self.period_s)
 
-    def evolve(self, st, n_gen: int) -> int:
-        """The DE's whole generation loop in compiled code (``agents.de.minimize``), fused path only."""
+    def _fused_evolve(self, st, n_gen: int) -> int:
         return fused_evolve(st, n_gen, self.kind, self.x0, self.lag, self.params, self.h, self.n_sub, self.u_prev,
                             self.ref, self.comp, self.nb_pos, self.coll, self.comm, self.w, self.xlim, self.ulim,
                             self.dulim)

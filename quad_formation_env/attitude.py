@@ -19,14 +19,11 @@ from .jit import JIT, LEAF
 from .params import P_ARM, P_IXX, P_IYY, P_IZZ, AttitudeGains, Limits, QuadParams, pack
 from .state import INPUT_DIM, PHI, PHIDOT, PSI, PSIDOT, STATE_DIM, THETA, THETADOT, wrap_angle_nb
 
-_JIT = JIT
-
-
 DEFAULT_GAINS = AttitudeGains()
 """The env's default attitude-loop gains (``EnvConfig.attitude_gains``)."""
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high):
     """PD torques (U2, U3, U4) [N m] for one quad: s a (12,) state or 12-tuple, pn packed nominal parameters.
 
@@ -48,7 +45,7 @@ def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high
     out[1], out[2], out[3] = attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def cap_tilt_nb(ux, uy, max_tilt):
     """Scale (u_x, u_y) so the commanded tilt stays within max_tilt."""
     norm = math.sqrt(ux * ux + uy * uy)
@@ -58,7 +55,7 @@ def cap_tilt_nb(ux, uy, max_tilt):
     return ux, uy
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _torque_kernel(states, att_ref, gains, p, u_low, u_high, out):
     u = np.empty(INPUT_DIM)
     for b in range(states.shape[0]):
@@ -91,7 +88,7 @@ def closed_loop_quad_nb(x, u_trans, psi_ref, gains, p, pn, u_low, u_high, wind, 
     u_mean[0], u_mean[1], u_mean[2], u_mean[3] = m1, m2, m3, m4
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _closed_loop_kernel(states, u_trans, psi_ref, gains, p, pn, u_low, u_high, wind, noise, h, n_sub, out, u_mean):
     for b in range(states.shape[0]):
         closed_loop_quad_nb(states[b], u_trans[b], psi_ref[b], gains, p, pn, u_low, u_high, wind[b], noise[b], h,

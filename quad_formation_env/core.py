@@ -57,9 +57,6 @@ from .params import Disturbance, Limits, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, STATE_DIM, Y, Z
 from .threads import PARALLEL_LOCK, PARALLEL_MIN_QUADS, THREADS_ENV, entry_point, resolve_threads  # noqa: F401
 
-_JIT = JIT
-
-
 
 class Consts(NamedTuple):
     """Everything a step needs that does not change (one bundle for the kernels)."""
@@ -192,16 +189,15 @@ def _post_swarm_nb(m, c, sw, out, evaluate, ref_vel, ref_acc):
                      d_com, time_left, c.obs_starts, c.bound, out.obs[m, i])
 
 
-@njit(**_JIT)
-def _step_swarm_nb(m, c, sw, acts, out):
-    """Clip, integrate and evaluate swarm m (actions of its live quads are finite)."""
-    n = acts.shape[1]
-    _step_swarm_leaf(m, c, sw, acts, out, np.empty((c.n_sub, 3)), np.empty((n, c.n_sub if c.noisy else 0, 6)),
-                     np.empty((n, 3)), np.empty(3))
+@njit(inline="always", **JIT)
+def _step_scratch(c, n):
+    """Scratch of one swarm's step: wind ``(n_sub, 3)``, noise ``(N, n_sub, 6)``, ``ref_vel``, ``ref_acc``."""
+    return np.empty((c.n_sub, 3)), np.empty((n, c.n_sub if c.noisy else 0, 6)), np.empty((n, 3)), np.empty(3)
 
 
 @njit(**LEAF)
-def _step_swarm_leaf(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc):
+def _step_swarm_nb(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc):
+    """Clip, integrate and evaluate swarm m (actions of its live quads are finite); the rest: ``_step_scratch``."""
     alive, n, a = sw.alive[m], acts.shape[1], acts.shape[2]
     active = False
     for i in range(n):
@@ -236,19 +232,21 @@ def _step_swarm_leaf(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc):
             sw.prev_actions[m, i, j] = out.actions[m, i, j]
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _step_serial(c, sw, acts, out):
+    wind, noise, ref_vel, ref_acc = _step_scratch(c, acts.shape[1])  # once per call
     for m in range(acts.shape[0]):
-        _step_swarm_nb(m, c, sw, acts, out)
+        _step_swarm_nb(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc)
 
 
-@njit(parallel=True, **_JIT)
+@njit(parallel=True, **JIT)
 def _step_parallel(c, sw, acts, out):
     for m in prange(acts.shape[0]):
-        _step_swarm_nb(m, c, sw, acts, out)
+        wind, noise, ref_vel, ref_acc = _step_scratch(c, acts.shape[1])  # per iteration: threads share nothing
+        _step_swarm_nb(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _observe_kernel(c, sw, mask, out):
     ref_vel, ref_acc = np.empty((sw.states.shape[1], 3)), np.empty(3)
     for m in range(sw.states.shape[0]):
@@ -256,7 +254,7 @@ def _observe_kernel(c, sw, mask, out):
             _post_swarm_nb(m, c, sw, out, False, ref_vel, ref_acc)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _reset_kernel(c, sw, mask, spread):
     """New episodes for the swarms in mask: start states (spread (M, N, 3) standard normals), gust, counters."""
     for m in range(mask.shape[0]):

@@ -32,8 +32,6 @@ from numba import int64, njit, uint64
 from .jit import JIT, LEAF
 from .params import Disturbance, PlantEffects
 
-_JIT = JIT
-
 GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _SALT = np.uint64(0xD1B54A32D192ED03)
@@ -58,7 +56,7 @@ def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
 _ZK, _ZW, _ZF, _ZR = _ziggurat_tables()
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def mix64(z):
     """SplitMix64 finalizer of a uint64."""
     z = (z ^ (z >> uint64(30))) * _M1
@@ -66,13 +64,13 @@ def mix64(z):
     return z ^ (z >> uint64(31))
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _uniform(z):
     """(0, 1) double from the top 53 bits."""
     return (float(int64(z >> uint64(11))) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _layer_draw(z):
     """Ziggurat layer ``i`` (low 8 bits), 52-bit magnitude ``rabs`` and signed candidate ``x`` of ``z``."""
     i = int64(z & uint64(0xFF))
@@ -83,7 +81,7 @@ def _layer_draw(z):
     return i, rabs, x
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _normal_slow(z, i, x):
     """Ziggurat wedge / tail tests (about 1 % of draws); rehashes z for fresh bits."""
     while True:
@@ -103,7 +101,7 @@ def _normal_slow(z, i, x):
             return x
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def normal_nb(key, n):
     """Standard normal number n of the stream with key ``key`` (both uint64 / int)."""
     z = mix64(key + (uint64(n) + uint64(1)) * GAMMA)
@@ -113,7 +111,7 @@ def normal_nb(key, n):
     return _normal_slow(z, i, x)
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def stream_key_nb(key, stream):
     """Key of stream ``stream`` (quad index, or ``GUST_STREAM``) of an episode key."""
     return mix64(key ^ mix64(uint64(int64(stream) + int64(2)) * _SALT))

@@ -37,8 +37,6 @@ from .jit import JIT, LEAF
 from .params import P_ARM, P_B, P_D, P_G, P_IXX, P_IYY, P_IZZ, P_JR, P_MASS, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, PHI, PSI, STATE_DIM, THETA
 
-_JIT = JIT
-
 TRANSLATIONAL_KIND = 0
 ROTATIONAL_KIND = 1
 
@@ -78,7 +76,7 @@ def thrust_direction(attitude_rad: np.ndarray) -> np.ndarray:
     return np.stack([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth], axis=-1)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def thrust_direction_nb(phi, theta, psi):
     """Compiled twin of ``thrust_direction`` for one quad: ``(u_x, u_y, u_z)`` from scalar angles."""
     cphi, sphi = math.cos(phi), math.sin(phi)
@@ -87,14 +85,14 @@ def thrust_direction_nb(phi, theta, psi):
     return cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def vertical_input(ux, uy):
     """``u_z = cphi ctheta = sqrt(1 - u_x^2 - u_y^2)`` (eq. 1, tilt below pi/2); scalars or arrays,
     from numpy and from compiled code."""
     return np.sqrt(np.maximum(1.0 - ux * ux - uy * uy, 0.0))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def tilt_from_translational(ux, uy, psi_r):
     """Eq. (1) inverted: ``(phi_r, theta_r)`` [rad] for intermediate inputs and yaw (scalars or arrays).
 
@@ -115,7 +113,7 @@ def translational_inputs(thrust_vector_n: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- compiled core
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     """Signed rotor speed sum Omega_r = Omega2 + Omega4 - Omega1 - Omega3 [rad/s] from inputs."""
     s = u1 / p[P_B]
@@ -129,7 +127,7 @@ def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     return o2 + o4 - o1 - o3
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
     """(xddot, yddot, zddot) [m/s^2] for velocities, thrust U1, eq. (1) inputs and wind [m/s]."""
     m = p[P_MASS]
@@ -137,7 +135,7 @@ def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
             (uz * u1 - p[10] * (zd - wz)) / m - p[P_G])
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def rotational_accel_nb(phid, thetad, psid, u2, u3, u4, omega_r, p):
     """(phiddot, thetaddot, psiddot) [rad/s^2] for Euler rates, torques and rotor speed sum."""
     ixx, iyy, izz, jr = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_JR]
@@ -163,13 +161,13 @@ def rotational_deriv_nb(xe, xo, u2, u3, u4, omega_r, p, out, oo):
     out[oo + 3], out[oo + 4], out[oo + 5] = a2, xe[xo + 5], a3
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def gyro_speed_nb(u1, u2, u3, u4, p):
     """Omega_r for the gyroscopic term: ``rotor_speed_sum_nb``, or 0 when J_r = 0 (no square roots)."""
     return rotor_speed_sum_nb(u1, u2, u3, u4, p) if p[P_JR] != 0.0 else 0.0
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
     """d/dt state of one quad as a 12-tuple; s a 12-tuple (or (12,) array), Omega_r given."""
     ux, uy, uz = thrust_direction_nb(s[PHI], s[THETA], s[PSI])
@@ -178,14 +176,14 @@ def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
     return (s[1], ax, s[3], ay, s[5], az, s[7], a1, s[9], a2, s[11], a3)
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _axpy12(s, a, k):
     return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3], s[4] + a * k[4],
             s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7], s[8] + a * k[8], s[9] + a * k[9],
             s[10] + a * k[10], s[11] + a * k[11])
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def rk4_12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz, h):
     """One RK4 step of length h [s] of one quad in registers: 12-tuple in, 12-tuple out."""
     k1 = deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz)
@@ -207,20 +205,20 @@ def rk4_12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz, h):
             s[11] + c * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def load12_nb(a):
     """(12,) array -> 12-tuple."""
     return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def store12_nb(s, a):
     """12-tuple -> (12,) array a."""
     a[0], a[1], a[2], a[3], a[4], a[5] = s[0], s[1], s[2], s[3], s[4], s[5]
     a[6], a[7], a[8], a[9], a[10], a[11] = s[6], s[7], s[8], s[9], s[10], s[11]
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def add_noise12_nb(s, nz, i):
     """Add the velocity increments nz[i] = [xdot, ydot, zdot, phidot, thetadot, psidot] to a 12-tuple."""
     return (s[0], s[1] + nz[i, 0], s[2], s[3] + nz[i, 1], s[4], s[5] + nz[i, 2],
@@ -251,7 +249,7 @@ def zoh_quad_nb(x, u, p, wind, noise, h, n_sub, out):
     store12_nb(s, out)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def zoh_kernel(states, u, p, wind, noise, h, n_sub, out):
     """states (B, 12), u (B, 4), wind (B, n_sub, 3), noise (B, n_sub, 6) or (B, 0, 6) -> out (B, 12)."""
     for b in range(states.shape[0]):
@@ -271,7 +269,7 @@ def subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, out):
         rotational_deriv_nb(xs, 0, us[0], us[1], us[2], omega_r, p, out, 0)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _sub_deriv_kernel(kind, xs, us, p, omega_r, wind, out):
     for b in range(xs.shape[0]):
         subsystem_deriv_nb(kind, xs[b], us[b], p, omega_r, wind, out[b])
@@ -294,7 +292,7 @@ def subsystem_rk4_nb(kind, xs, us, p, h, omega_r, wind, out, k):
         out[j] = xs[j] + h / 6.0 * (k[0, j] + 2.0 * k[1, j] + 2.0 * k[2, j] + k[3, j])
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _sub_rollout_kernel(kind, x0, useq, p, h, n_sub, omega_r, wind, out):
     k = np.empty((5, 6))
     x = np.empty(6)
@@ -306,7 +304,7 @@ def _sub_rollout_kernel(kind, x0, useq, p, h, n_sub, omega_r, wind, out):
             out[b, t] = x
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _deriv_kernel(states, u, p, wind, out):
     for b in range(states.shape[0]):
         full_deriv_nb(states[b], u[b], p, wind[b], out[b])

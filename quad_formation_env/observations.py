@@ -39,8 +39,6 @@ from numba import njit
 from .jit import JIT, LEAF
 from .state import POSITION, STATE_DIM, VELOCITY, XDOT, YDOT, ZDOT, X, Y, Z
 
-_JIT = JIT
-
 OBS_BOUND = 1.0e6
 
 
@@ -160,7 +158,7 @@ OBS_ORDER = (
 """Observation parts in layout order (the compiled writer checks it against ``ObservationLayout``)."""
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _f32(x, bound):
     """float32 cast + ``nan_to_num`` + clip to [-bound, bound], as ``build_observations`` does."""
     y = np.float32(x)

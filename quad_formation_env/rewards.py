@@ -47,8 +47,6 @@ from numba import njit
 from .jit import JIT, LEAF
 from .state import PHI, PHIDOT, PSI, PSIDOT, RATES, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, X, Y, Z
 
-_JIT = JIT
-
 TERMS = ("position", "velocity", "attitude", "action_change", "collision", "communication", "violation", "crash")
 """Names of the reward terms, in the order of the last axis of ``reward_terms`` arrays."""
 INFO_REWARD_KEYS = tuple(f"reward_{t}" for t in TERMS)
@@ -182,7 +180,7 @@ def violation_count(states: np.ndarray, limits) -> np.ndarray:
             + (np.abs(s[..., RATES]) > limits.rate_radps).sum(-1))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def violation_count_nb(s, roll_pitch_rad, yaw_rad, rate_radps):
     """Compiled twin of ``violation_count`` for one state ``s (12,)``."""
     v = 0
@@ -243,7 +241,7 @@ def reward_terms_nb(states, alive, reasons, ref_pos, ref_vel, att_ref, actions, 
             terms[i, t] = v if math.isfinite(v) else -1.0e300  # unreachable with finite inputs
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _evaluate_kernel(states, alive, ref_pos, ref_vel, att_ref, actions, prev_actions, inv_half_range, adjacency,
                      settings, weights, terms, counts, reasons):
     for b in range(states.shape[0]):

@@ -174,6 +174,7 @@ class ProcessExecutor:
             self._ctx.set_forkserver_preload(["torch", "agents.lab.episodes",
                                               *sorted({v.split(":")[0] for v in POLICIES.values()})])
         self._method = method
+        self._server_launched = False
         self._pool: list[_Worker] = []
         self._starting: threading.Thread | None = None
         self._start_error: BaseException | None = None
@@ -185,11 +186,7 @@ class ProcessExecutor:
         (~2 s) while the caller sets up; ``imap`` waits for them (measured: ``compare`` with 2 workers
         14.7 -> 13.4 s here, as the parent's own set-up no longer waits behind the preload)."""
         if self._starting is None and len(self._pool) < self.workers:
-            if self._method == "forkserver":
-                with _one_thread_env():  # the server, and every worker forked from it, sees these
-                    from multiprocessing import forkserver
-
-                    forkserver.ensure_running()  # launches the server; its preload runs meanwhile
+            self._launch_server()  # here, not in the thread: it sets environment variables
 
             def fill() -> None:
                 try:
@@ -214,8 +211,19 @@ class ProcessExecutor:
                 error, self._start_error = self._start_error, None
                 raise error
 
+    def _launch_server(self) -> None:
+        """Launch the forkserver (once) with ``THREAD_VARS`` at 1: it and every worker forked from it
+        see them. Its preload runs in the background; the first fork waits for it."""
+        if self._method == "forkserver" and not self._server_launched:
+            with _one_thread_env():
+                from multiprocessing import forkserver
+
+                forkserver.ensure_running()
+            self._server_launched = True
+
     def _spawn(self) -> _Worker:
-        if self._method == "forkserver":  # forked from the server, which was launched with one thread each
+        if self._method == "forkserver":
+            self._launch_server()
             return _Worker(self._ctx)
         with _one_thread_env():
             return _Worker(self._ctx)

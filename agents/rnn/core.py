@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from quad_formation_env.dynamics import SUBSYSTEMS, vertical_input
+from quad_formation_env.jit import JIT
 
 M1, M2, DELTA1, DELTA2, KAPPA = 0.5, 1.3, 0.1, 0.1, 0.4
 """Sigmoid constants of eq. (21), paper section 4.1."""
@@ -145,7 +146,7 @@ class RNNWeights:
 
 # ---------------------------------------------------------------- compiled predictor
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": {"contract", "reassoc", "nsz", "arcp"}}
+_JIT = {**JIT, "fastmath": {"contract", "reassoc", "nsz", "arcp"}}
 
 
 @njit(inline="always", **_JIT)
