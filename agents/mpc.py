@@ -61,8 +61,10 @@ du_scale_translational=du_scale_rotational=(1, 1, 1)``):
 - *Move units* (``du_scale_*``). With R = I on raw inputs a 10 N m torque move costs as much as a
   3 rad attitude error: the rotational MPC barely moves. Default: moves measured by the output
   change they cause in one period of their MPC (``move_scale``); Q = R = I, rho = 0.5 unchanged.
-- *Tilt lag* (``tilt_lag="delay"``): the translational model feeds period ``j`` the tilt planned
-  one step earlier (period 0: the measured tilt, eq. 1 of the observed attitude); assuming the
+- *Tilt lag* (``tilt_lag``): the translational model feeds period ``j`` a blend of the tilt at
+  its start (period 0: the measured tilt, eq. 1 of the observed attitude) and the tilt planned for
+  it: over the built-in loop by that loop's step response ("step_response"), over the 20 Hz
+  rotational MPC the mean ("trapezoid"), in the paper hierarchy the start ("delay"). Assuming the
   tilt at once makes the 4 Hz hierarchy a deadbeat loop with an actuator delay, which is unstable.
 - *Velocity and rate terms* (``q_velocity = 0.3``, ``q_rate = 0.02``): tracking the reference
   velocity damps the 3-step position loop under the section 7.2 noise; a small rate weight
@@ -101,6 +103,7 @@ from .mpc_settings import (
     limits_pair,
     lqr_terminal,
     move_scale,
+    tilt_lag_weight,
 )
 from .mpc_solver import ROT, TRANS, SubsystemMPC
 from .predictors import NominalPredictor, Predictor
@@ -216,6 +219,8 @@ class ConventionalMPC(PolicyBase):
         self.builtin = m.inner_loop == "builtin"
         self.spp = m.steps_per_period
         t_z, t_e = self.periods["translational"], self.periods["rotational"]
+        self.tilt_weight = tilt_lag_weight(c, m, t_z)
+        """``c1`` of the tilt lag: period 0's tilt is ``(1 - c1)`` the measured one plus ``c1`` the planned."""
         tilt = math.sin(m.max_tilt_rad)
         self.tilt_sin = tilt
         inf = np.full(6, np.inf)
@@ -235,7 +240,7 @@ class ConventionalMPC(PolicyBase):
         w_t = settings_vector(horizon=m.horizon, control_horizon=m.control_horizon, q=m.q_translational,
                               r=m.r_translational, du_scale=scale_t, q_rate=m.q_velocity, sigma=m.sigma,
                               tilt_sin=tilt, wrap_yaw=False, has_state_limits=False,
-                              has_move_limits=du[TRANS] is not None, tilt_lag=TILT_LAGS.index(m.tilt_lag),
+                              has_move_limits=du[TRANS] is not None, tilt_weight=self.tilt_weight,
                               terminal=lqr_terminal(c, m, scale_t, t_z), **common)
         box_t = (np.array([lim.u1_n[0], -tilt, -tilt]), np.array([lim.u1_n[1], tilt, tilt]))
         shared = dict(n_agents=n, predictor=self.predictor, warm_start=m.warm_start, fused=m.fused,
@@ -378,10 +383,8 @@ class ConventionalMPC(PolicyBase):
         if info["bad"].any():
             plan[info["bad"]] = self._fallback_translational(idx[info["bad"]], plan[info["bad"]])
         applied = plan[:, 0].copy()
-        if self.mpc.tilt_lag == "delay":
-            applied[:, 1:] = lag[:, 1:]
-        elif self.mpc.tilt_lag == "trapezoid":
-            applied[:, 1:] = 0.5 * (lag[:, 1:] + applied[:, 1:])
+        if self.tilt_weight != 1.0:
+            applied[:, 1:] = (1.0 - self.tilt_weight) * lag[:, 1:] + self.tilt_weight * applied[:, 1:]
         solver.remember(idx, x_z, applied, plan)
         self.plan_z[idx] = plan
         return info

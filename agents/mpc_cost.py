@@ -29,9 +29,10 @@ flags ``coll, comm (P, M)`` in {0, 1} (which of the two terms a neighbour enters
 Input timing (:func:`period_input`). Period ``j`` (``j = 0..H_p-1``, from ``k + j`` to
 ``k + j + 1``) gets ``u(k + min(j, H_u - 1))``. With a tilt lag (translational,
 ``MPCConfig.tilt_lag``) the intermediate inputs ``(u_x, u_y)`` planned for ``k + j`` are the
-tilt the rotational loop reaches *at* ``k + j + 1``: "delay" feeds period ``j`` the tilt at its
-start (the measured one, ``lag (P, 3)`` entries 1, 2, for period 0), "trapezoid" the mean of
-the tilts at its start and end. ``U1`` acts at once.
+tilt the rotational loop reaches *at* ``k + j + 1``, and period ``j`` is fed
+``(1 - c1) t_start + c1 u(k+j)``, ``t_start`` the tilt at its start (the measured one, ``lag (P, 3)``
+entries 1, 2, for period 0): "delay" ``c1 = 0``, "trapezoid" 1/2, "step_response" the attitude
+loop's period-mean step response (``mpc_settings.tilt_lag_weight``). ``U1`` acts at once.
 
 Two kernels: :func:`fused_cost` integrates the nominal model inline with
 ``dynamics.subsystem_rk4_nb`` (the fast path); :func:`prediction_cost` takes states
@@ -77,17 +78,18 @@ N_W = 36
 def settings_vector(
     horizon: int, control_horizon: int, q, r, du_scale, q_rate, rho: float, mu: float, lam: float, alpha: float,
     s_penalty: float, sigma: float, d_safe_m: float, d_com_m: float, tilt_sin: float, wrap_yaw: bool,
-    has_state_limits: bool = True, has_move_limits: bool = True, tilt_lag: int = 0, terminal=None,
+    has_state_limits: bool = True, has_move_limits: bool = True, tilt_weight: float = 1.0, terminal=None,
 ) -> np.ndarray:
     """``(N_W,)`` float64 settings for the kernels; ``tilt_sin > 1`` disables the tilt bound.
 
     ``has_state_limits`` / ``has_move_limits`` False skip those checks (all limits infinite);
-    ``tilt_lag`` 0 / 1 / 2: none / one-period delay / trapezoid (:func:`period_input`);
+    ``tilt_weight`` in [0, 1]: ``c1`` of the tilt lag (:func:`period_input`; 1: none, 0: one-period
+    delay, 1/2: trapezoid);
     ``terminal (3, 3)``: per axis ``(P11, P12, P22)`` of the terminal cost (None: none)."""
     w = np.zeros(N_W)
     w[[W_HP, W_HU, W_RHO, W_MU, W_LAM, W_ALPHA, W_S, W_SIGMA, W_DSAFE, W_DCOM, W_TILT, W_WRAP, W_XLIM, W_DULIM,
        W_LAG]] = [horizon, control_horizon, rho, mu, lam, alpha, s_penalty, sigma, d_safe_m, d_com_m, tilt_sin,
-                  float(wrap_yaw), float(has_state_limits), float(has_move_limits), float(int(tilt_lag))]
+                  float(wrap_yaw), float(has_state_limits), float(has_move_limits), float(tilt_weight)]
     w[W_Q:W_Q + 6:2] = q
     w[W_Q + 1:W_Q + 6:2] = q_rate
     w[W_R:W_R + 3] = r
@@ -194,14 +196,15 @@ def period_input(kind, cand, j, hu, lag, w, us):
     """Write the input ``us (3,)`` held over period ``j`` of candidate ``cand (3 H_u,)``.
 
     Translational tilts are projected onto the disc ``|(u_x, u_y)| <= w[W_TILT]``. Tilt lag
-    (``w[W_LAG]``): 0 none; 1 one-period delay (period 0 takes its tilt from ``lag (3,)``,
-    period ``j`` the planned tilt of ``u(k+j-1)``); 2 trapezoid (period ``j`` takes the mean of
-    the tilts at its start and end: ``lag`` or ``u(k+j-1)``, and ``u(k+j)``).
+    (translational only): period ``j`` takes ``(1 - c1) t_start + c1 u(k+j)`` with ``c1 = w[W_LAG]``
+    and ``t_start`` the tilt at its start: ``lag (3,)`` (measured) for period 0, else the planned
+    ``u(k+j-1)``. ``c1`` 1: no lag; 0: one-period delay; 1/2: trapezoid (the mean of the tilts at
+    the period's start and end).
     """
     jj = min(j, hu - 1)
     us[0] = cand[3 * jj]
-    mode = w[W_LAG] if kind == dynamics.TRANSLATIONAL_KIND else 0.0
-    if mode == 0.0:
+    c1 = w[W_LAG] if kind == dynamics.TRANSLATIONAL_KIND else 1.0
+    if c1 == 1.0:
         us[1] = cand[3 * jj + 1]
         us[2] = cand[3 * jj + 2]
     else:
@@ -210,11 +213,8 @@ def period_input(kind, cand, j, hu, lag, w, us):
         else:
             jt = min(j - 1, hu - 1)
             a1, a2 = cand[3 * jt + 1], cand[3 * jt + 2]
-        if mode == 1.0:
-            us[1], us[2] = a1, a2
-        else:
-            us[1] = 0.5 * (a1 + cand[3 * jj + 1])
-            us[2] = 0.5 * (a2 + cand[3 * jj + 2])
+        us[1] = (1.0 - c1) * a1 + c1 * cand[3 * jj + 1]
+        us[2] = (1.0 - c1) * a2 + c1 * cand[3 * jj + 2]
     if kind == dynamics.TRANSLATIONAL_KIND and w[W_TILT] <= 1.0:
         n2 = us[1] * us[1] + us[2] * us[2]
         if n2 > w[W_TILT] * w[W_TILT]:

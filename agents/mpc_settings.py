@@ -35,9 +35,11 @@ INNER_LOOPS = ("builtin", "mpc")
 RATE_LIMITS = ("angles", "table2")
 
 FALLBACKS = ("hover", "previous", "best")
-TILT_LAGS = ("none", "delay", "trapezoid")
-TILT_LAG_WEIGHTS = {"none": (0.0, 1.0), "delay": (1.0, 0.0), "trapezoid": (0.5, 0.5)}
-"""``(c0, c1)``: a period's tilt is ``c0 u(k+j-1) + c1 u(k+j)`` (``mpc_cost.period_input``, ``lqr_terminal``)."""
+TILT_LAGS = ("none", "delay", "trapezoid", "step_response")
+TILT_LAG_WEIGHTS = {"none": 1.0, "delay": 0.0, "trapezoid": 0.5}
+"""``c1`` of the fixed tilt lags: period ``j``'s tilt is ``(1 - c1) t_start + c1 u(k+j)``, ``t_start`` the tilt at
+its start (measured for ``j = 0``, else ``u(k+j-1)``; ``mpc_cost.period_input``, ``lqr_terminal``). The
+``"step_response"`` weight depends on the attitude loop: :func:`tilt_lag_weight`."""
 
 
 @dataclass(frozen=True)
@@ -89,14 +91,19 @@ class MPCConfig:
     relative to the tilt range); (1, 1, 1): raw physical units, which Table 3 leaves implicit."""
     du_scale_rotational: tuple[float, float, float] | None = None
     """Same for [U2, U3, U4]: None = by the angle change over one period [rad]; (1, 1, 1) = N m."""
-    tilt_lag: str = "trapezoid"
+    tilt_lag: str | None = None
     """Translational model of the rotational loop's lag: the tilt (u_x, u_y) planned for step
-    k + j is reached at k + j + 1. "delay": each period sees the tilt at its start (period 0 the
-    measured one; the paper hierarchy's, whose 4 Hz rotational MPC needs the period);
-    "trapezoid" (default): the mean of the tilts at its start and end (a fast inner loop ramps
-    the tilt over the period; seeds 100-102: -7 % IAE and -20 % violations against "delay" over the
-    built-in loop); "none": the paper's literal model (the tilt acts at once), with which the
-    translational loop oscillates (IAE x4 over the built-in loop)."""
+    k + j is reached at k + j + 1, and period j sees ``(1 - c1) t_start + c1 u(k+j)``. "delay"
+    (c1 = 0): the tilt at its start (period 0 the measured one; the paper hierarchy's, whose 4 Hz
+    rotational MPC needs the period); "trapezoid" (1/2): the mean of the tilts at its start and end
+    (the fast hierarchy's: its 20 Hz rotational MPC ramps the tilt over the period; seeds 100-109,
+    c1 0.3 / 0.4 / 0.5 / 0.6 / 0.75: IAE 1.157 / 1.133 / 1.127 / 1.139 / 1.202); "step_response"
+    (built-in loop only): c1 is the period mean of that loop's linear step response
+    (:func:`tilt_lag_weight`, 0.36 at the default gains and 4 Hz; seeds 100-109 against
+    "trapezoid": MPC IAE 1.107 -> 1.070, RNN-DE-MPC 1.179 -> 1.056, equal violations);
+    "none" (c1 = 1): the paper's literal model (the tilt acts at once), with which the
+    translational loop oscillates (IAE x4 over the built-in loop). None (default): "step_response"
+    over the built-in loop, "trapezoid" over a rotational MPC (:attr:`tilt_lag_mode`)."""
     rho: float = 0.5
     """Input-move penalty factor rho (Table 3)."""
     mu: float = 1.0
@@ -162,8 +169,11 @@ class MPCConfig:
         if int(self.control_horizon) != self.control_horizon or not 1 <= self.control_horizon <= self.horizon:
             raise ValueError(f"MPCConfig.control_horizon must be in [1, horizon={self.horizon}], "
                              f"got {self.control_horizon}")
-        if self.tilt_lag not in TILT_LAGS:
-            raise ValueError(f"MPCConfig.tilt_lag must be one of {TILT_LAGS}, got {self.tilt_lag!r}")
+        if self.tilt_lag is not None and self.tilt_lag not in TILT_LAGS:
+            raise ValueError(f"MPCConfig.tilt_lag must be None or one of {TILT_LAGS}, got {self.tilt_lag!r}")
+        if self.tilt_lag == "step_response" and self.inner_loop != "builtin":
+            raise ValueError("MPCConfig.tilt_lag='step_response' models the built-in attitude loop; it needs "
+                             f"inner_loop='builtin', got {self.inner_loop!r} (use 'trapezoid' or None)")
         if self.rate_limits not in RATE_LIMITS:
             raise ValueError(f"MPCConfig.rate_limits must be one of {RATE_LIMITS}, got {self.rate_limits!r}")
         if self.inner_loop not in INNER_LOOPS:
@@ -212,6 +222,13 @@ class MPCConfig:
         return self.translational_hz if self.inner_loop == "builtin" else self.rotational_hz
 
     @property
+    def tilt_lag_mode(self) -> str:
+        """The tilt lag in force: ``tilt_lag``, or by the inner loop when it is None."""
+        if self.tilt_lag is not None:
+            return self.tilt_lag
+        return "step_response" if self.inner_loop == "builtin" else "trapezoid"
+
+    @property
     def rotational_steps(self) -> tuple[int, int]:
         """``(H_p, H_u)`` of the rotational MPC: the translational ones in the paper's hierarchy."""
         if self.rotational_hz == self.translational_hz:
@@ -247,6 +264,34 @@ def limits_pair(low, high) -> np.ndarray:
     return np.ascontiguousarray(np.stack([np.asarray(low, float), np.asarray(high, float)]))
 
 
+def tilt_lag_weight(config: PublicConfig, mpc: MPCConfig, dt_s: float) -> float:
+    """``c1`` of ``mpc.tilt_lag_mode`` (``TILT_LAG_WEIGHTS``) for a translational period of ``dt_s`` [s].
+
+    ``"step_response"``: the mean over one period of the unit step response, from rest, of the
+    built-in attitude loop's roll and pitch PD (``config.attitude_gains``: angular acceleration
+    ``kp (r - phi) - kd phi'`` held over each physics step, as the env applies it; linear, i.e.
+    below the torque limits), averaged over the two axes: 0.36 at the default gains and 4 Hz.
+    With a period start not at rest, or torques at their limits (tilt errors above ~0.12 rad), the
+    true mean differs; measured, seeds 100-109: c1 0.2 / 0.3 / 0.35 / 0.4 / 0.5 gave MPC IAE
+    1.095 / 1.071 / 1.067 / 1.073 / 1.107.
+    """
+    mode = mpc.tilt_lag_mode
+    if mode != "step_response":
+        return TILT_LAG_WEIGHTS[mode]
+    g = config.attitude_gains
+    n_sub = max(1, int(round(config.physics_hz * dt_s)))
+    h = dt_s / n_sub
+    means = []
+    for kp, kd in ((g.kp[0], g.kd[0]), (g.kp[1], g.kd[1])):
+        angle = rate = area = 0.0
+        for _ in range(n_sub):  # exact over a step: the acceleration is held
+            acc = kp * (1.0 - angle) - kd * rate
+            area += h * angle + h * h / 2 * rate + h ** 3 / 6 * acc
+            angle, rate = angle + h * rate + h * h / 2 * acc, rate + h * acc
+        means.append(area / dt_s)
+    return float(np.mean(means))
+
+
 def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_s: float) -> np.ndarray:
     """``(3, 3)`` per-axis ``(P11, P12, P22)`` of the translational terminal cost (eq. 33e relaxed).
 
@@ -254,8 +299,7 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     horizon; we relax that to the infinite-horizon LQR cost-to-go of the final error under the
     MPC's own model and stage cost, per axis: the sampled double integrator ``[e, e_v]`` (period
     ``dt_s``) driven by the acceleration of each period, which the tilt lag makes
-    ``c_0 a(k-1) + c_1 a(k)`` (``"none"``: 0, 1; ``"delay"``: 1, 0; ``"trapezoid"``: 1/2, 1/2; the
-    thrust axis always 0, 1), so the state is augmented with the previous acceleration; the stage
+    ``(1 - c_1) a(k-1) + c_1 a(k)`` (:func:`tilt_lag_weight`; the thrust axis always ``c_1 = 1``), so the state is augmented with the previous acceleration; the stage
     weights ``Q = diag(q, q_velocity)`` and the move penalty ``rho r (a(k) - a(k-1))^2`` in
     acceleration units (``u_x, u_y``: ``g du_scale``; ``U1``: ``du_scale / m``). The kernel takes the
     ``[e, e_v]`` block of that cost-to-go (the pending acceleration at its reference), times
@@ -272,10 +316,11 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     # translational inputs [U1, u_x, u_y] drive the axes (z, x, y); only the tilts lag
     acc_unit = {0: p.gravity_mps2 * du_scale[1], 1: p.gravity_mps2 * du_scale[2], 2: du_scale[0] / p.mass_kg}
     r_of = {0: mpc.r_translational[1], 1: mpc.r_translational[2], 2: mpc.r_translational[0]}
-    lag = TILT_LAG_WEIGHTS[mpc.tilt_lag]
+    weight = tilt_lag_weight(config, mpc, dt_s)
     h = dt_s
     for axis in range(3):
-        c0, c1 = lag if axis < 2 else (0.0, 1.0)
+        c1 = weight if axis < 2 else 1.0
+        c0 = 1.0 - c1
         a = np.array([[1.0, h, c0 * h * h / 2], [0.0, 1.0, c0 * h], [0.0, 0.0, 0.0]])
         b = np.array([[c1 * h * h / 2], [c1 * h], [1.0]])
         r = mpc.rho * r_of[axis] / acc_unit[axis] ** 2 + 1e-12

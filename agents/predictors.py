@@ -33,12 +33,12 @@ Protocol
     (e.g. one step of the Lyapunov law eq. 27). No-op for the nominal model.
 
 Which inputs. ``u_seq`` holds the input *acting* over each period, after the MPC's
-translational tilt-lag convention (``MPCConfig.tilt_lag``, default "delay": period 0 gets
-the tilt ``(u_x, u_y)`` of eq. (1) at the measured attitude, period ``j`` the tilt planned for
-``k + j - 1``; "trapezoid": the mean of the tilts at the period's start and end; ``U1`` is
-never delayed) and the projection onto the tilt disc. ``observe`` receives the same kind of
-input for the elapsed period (under "delay": the applied ``U1`` and the tilt measured at its
-start). A model trained on period inputs of another convention should say so; the MPC's
+translational tilt-lag convention (``MPCConfig.tilt_lag``: period ``j`` gets
+``(1 - c1) t_start + c1 u(k+j)``, ``t_start`` the tilt ``(u_x, u_y)`` of eq. (1) at the measured
+attitude for period 0 and the tilt planned for ``k + j - 1`` after it; "delay" ``c1 = 0``,
+"trapezoid" 1/2, "step_response" the built-in loop's; ``U1`` is never delayed) and the
+projection onto the tilt disc. ``observe`` receives the same kind of input for the elapsed
+period (the applied ``U1`` and that blend for the tilt). A model trained on period inputs of another convention should say so; the MPC's
 ``tilt_lag`` can be set to match it.
 
 Plug-in: the MPC never looks at the predictor's class. A predictor may additionally

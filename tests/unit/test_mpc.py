@@ -12,7 +12,7 @@ from agents import de
 from agents.base import make_policy
 from agents.mpc import ConventionalMPC, HierarchicalMPC, MPCConfig, PaperMPC, move_scale
 from agents.mpc_cost import SubsystemCost, settings_vector
-from agents.mpc_settings import TILT_LAG_WEIGHTS, TILT_LAGS, hierarchy_config, lqr_terminal
+from agents.mpc_settings import hierarchy_config, lqr_terminal, tilt_lag_weight
 from agents.predictors import NominalPredictor
 from quad_formation_env.config import make_config
 from quad_formation_env.observations import ObservationLayout
@@ -48,7 +48,7 @@ def test_defaults_are_table_3(config):
                                  {"max_tilt_rad": 2.0}, {"pop_size": 3}, {"du_scale_rotational": (1.0, 0.0, 1.0)},
                                  {"tilt_lag": "sometimes"}, {"inner_loop": "pd"}, {"rate_limits": "some"},
                                  {"rotational_hz": 6.0}, {"rotational_control_horizon": 9},
-                                 {"terminal_scale": -1.0}])
+                                 {"terminal_scale": -1.0}, {"tilt_lag": "step_response", "inner_loop": "mpc"}])
 def test_invalid_settings_raise(bad):
     with pytest.raises(ValueError):
         MPCConfig(**bad)
@@ -84,7 +84,7 @@ def test_move_scale(config):
     assert p.arm_m * rot20[0] / p.ixx * 0.05 ** 2 / 2 == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("tilt_lag", ["trapezoid", "delay", "none"])
+@pytest.mark.parametrize("tilt_lag", ["step_response", "trapezoid", "delay", "none"])
 def test_lqr_terminal_is_the_cost_to_go_of_the_mpc_model(config, tilt_lag):
     """Per axis, [e, e_v] P [e, e_v] is the cost the best input sequence pays from that error on, with
     the MPC's stage cost (q e^2 + q_v e_v^2 + rho r (a(k) - a(k-1))^2) and the period acceleration the
@@ -93,7 +93,8 @@ def test_lqr_terminal_is_the_cost_to_go_of_the_mpc_model(config, tilt_lag):
     scale, _ = move_scale(config, m.max_tilt_rad)
     p3 = lqr_terminal(config, m, scale, T)
     assert np.all(lqr_terminal(config, MPCConfig(terminal_scale=0.0), scale, T) == 0)
-    lag = {"trapezoid": (0.5, 0.5), "delay": (1.0, 0.0), "none": (0.0, 1.0)}[tilt_lag]
+    c1 = tilt_lag_weight(config, m, T)
+    lag = (1.0 - c1, c1)
     for axis, acc, r_move, (c0, c1) in ((0, 9.81 * scale[1], m.r_translational[1], lag),
                                         (2, scale[0] / config.params.mass_kg, m.r_translational[0], (0.0, 1.0))):
         pm = np.array([[p3[axis, 0], p3[axis, 1]], [p3[axis, 1], p3[axis, 2]]]) / m.terminal_scale
@@ -116,6 +117,34 @@ def test_lqr_terminal_is_the_cost_to_go_of_the_mpc_model(config, tilt_lag):
         sol, *_ = np.linalg.lstsq(rows, rhs, rcond=None)
         best = q * e0[0] ** 2 + qv * e0[1] ** 2 + float(np.sum((rows @ sol - rhs) ** 2))
         np.testing.assert_allclose(e0 @ pm @ e0, best, rtol=1e-6)
+
+
+def test_step_response_tilt_lag_is_the_built_in_loops_period_mean(config):
+    """The "step_response" weight is the mean tilt the env's own attitude loop reaches over one period
+    after a small tilt step from hover (flown substep by substep, trapezoid rule), per unit step; the
+    default resolves to it over the built-in loop, to "trapezoid" over a rotational MPC."""
+    from quad_formation_env import dynamics
+    from quad_formation_env.attitude import closed_loop_quad_nb
+    from quad_formation_env.params import pack
+
+    assert MPCConfig().tilt_lag_mode == "step_response"
+    assert hierarchy_config("fast").tilt_lag_mode == "trapezoid"
+    assert hierarchy_config("paper").tilt_lag_mode == "delay"
+    c1 = tilt_lag_weight(config, MPCConfig(), T)
+    assert 0.25 < c1 < 0.4  # wn 10 rad/s, critically damped, over 0.25 s
+    p, lim = pack(config.params), config.limits
+    gains, n_sub = config.attitude_gains.vector(), int(round(config.physics_hz * T))
+    x, out, u_mean = np.zeros(12), np.zeros(12), np.zeros(4)
+    step = np.array([config.params.hover_thrust_n, 0.02, -0.01])
+    tilts = [np.zeros(2)]
+    for _ in range(n_sub):
+        closed_loop_quad_nb(x, step, 0.0, gains, p, p, lim.u_low.astype(float), lim.u_high.astype(float),
+                            np.zeros((1, 3)), np.zeros((0, 6)), T / n_sub, 1, out, u_mean)
+        x = out.copy()
+        tilts.append(dynamics.thrust_direction(x[None, [6, 8, 10]])[0, :2])
+    tilts = np.array(tilts)
+    mean = (tilts[1:-1].sum(axis=0) + 0.5 * (tilts[0] + tilts[-1])) / n_sub
+    np.testing.assert_allclose(mean, c1 * step[1:], rtol=0.02)
 
 
 # ---------------------------------------------------------------- compiled cost vs reference
@@ -188,7 +217,7 @@ def test_compiled_cost_matches_reference(config, kind):
     terminal = rng.uniform(0.1, 2.0, (3, 3))
     w = settings_vector(hp, hu, q, (1, 1, 1), du_scale, q_rate, m.rho, m.mu, m.lam, m.alpha, m.s_penalty,
                         m.sigma if kind == 0 else 0.0, config.d_safe_m, config.d_com_m, tilt_sin, kind == 1,
-                        kind == 1, True, False, terminal=terminal)
+                        kind == 1, True, 1.0, terminal=terminal)
     pred_model = NominalPredictor(config)
     costs = {}
     for fused in (True, False):
@@ -214,22 +243,26 @@ def test_compiled_cost_matches_reference(config, kind):
 
 
 @pytest.mark.parametrize("mode, expected", [
-    (0, [[20.0, 0.1, 0.2], [25.0, 0.3, 0.4], [25.0, 0.3, 0.4]]),
-    (1, [[20.0, -0.05, 0.07], [25.0, 0.1, 0.2], [25.0, 0.3, 0.4]]),
-    (2, [[20.0, 0.025, 0.135], [25.0, 0.2, 0.3], [25.0, 0.3, 0.4]]),
+    ("none", [[20.0, 0.1, 0.2], [25.0, 0.3, 0.4], [25.0, 0.3, 0.4]]),
+    ("delay", [[20.0, -0.05, 0.07], [25.0, 0.1, 0.2], [25.0, 0.3, 0.4]]),
+    ("trapezoid", [[20.0, 0.025, 0.135], [25.0, 0.2, 0.3], [25.0, 0.3, 0.4]]),
+    ("step_response", None),
 ])
-def test_tilt_lag_input_timing(mode, expected):
+def test_tilt_lag_input_timing(config, mode, expected):
     """Period j's input: none = u(k+j); delay = the tilt at the period's start (measured for j = 0);
-    trapezoid = the mean of the tilts at start and end. U1 is never delayed; inputs held after H_u."""
+    trapezoid = the mean of the tilts at start and end; in general (1 - c1) start + c1 u(k+j), the
+    blend the LQR terminal cost assumes. U1 is never delayed; inputs held after H_u."""
     from agents.mpc_cost import decode
 
+    c1 = tilt_lag_weight(config, MPCConfig(tilt_lag=mode), T)
     w = settings_vector(3, 2, (1, 1, 1), (1, 1, 1), (1, 1, 1), (0, 0, 0), 0.5, 1, 1, 1, 1e5, 1e5, 1, 50, 2.0, False,
-                        False, False, mode)
+                        False, False, c1)
     pop = np.array([[[20.0, 0.1, 0.2, 25.0, 0.3, 0.4]]])
     out = np.empty((1, 3, 3))
     decode(0, pop, np.array([[0.0, -0.05, 0.07]]), w, out)
-    np.testing.assert_allclose(out[0], expected)
-    c0, c1 = TILT_LAG_WEIGHTS[TILT_LAGS[mode]]  # the weights the LQR terminal cost assumes
+    if expected is not None:
+        np.testing.assert_allclose(out[0], expected)
+    c0 = 1.0 - c1
     tilts = np.array([[-0.05, 0.07], [0.1, 0.2], [0.3, 0.4], [0.3, 0.4]])  # the measured one, then u(k), u(k+1)...
     np.testing.assert_allclose(out[0, :, 1:], c0 * tilts[:3] + c1 * tilts[1:])
     decode(1, pop, np.array([[0.0, -0.05, 0.07]]), w, out)  # no lag in the rotational subsystem
