@@ -32,7 +32,7 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=1, help="PPO training iterations (default 1: a smoke run)")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local one)")
     args = p.parse_args()
-    ray.init(address=args.address, num_cpus=None if args.address else 2, include_dashboard=False,
+    ray.init(address=args.address or "local", num_cpus=None if args.address else 2, include_dashboard=False,
              log_to_driver=False)
     register_env("quad_formation", make_env)
     config = (

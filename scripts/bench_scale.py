@@ -3,8 +3,10 @@
 1. **compare** (``--scale-seeds``, default 0-9; ``--scale-policies``, default
    ``pid,mpc,rnn_mpc,ppo``): ``quad-formation compare ... --no-plots --quiet --no-resume`` in a
    subprocess, serial (``--workers 1``), on 2 local worker processes (``--workers 2``) and on a
-   local Ray instance with 2 CPUs (``--ray --workers 2``), each into a fresh folder, in that
-   order, the machine's 1-minute load average read before each run. Figures: wall time, speedup
+   local Ray instance with 2 CPUs (``--ray --workers 2``: the run starts and stops it) and on an
+   existing one (``ray start --head --num-cpus 2`` before, ``--ray-address``: what a cluster user
+   runs), each into a fresh folder, in that order, the machine's 1-minute load average read before
+   each run. Figures: wall time, speedup
    (serial wall / wall), ratio (wall / serial wall), per-episode overhead ``(W wall_W - wall_1)
    / episodes`` (the core-seconds an episode costs beyond its serial share: worker or Ray
    start-up, transfers, the unbalanced tail), and whether the three ``compare.json`` agree
@@ -70,14 +72,19 @@ def _compare(args) -> dict:
         seeds, policies, duration = "0-1", "pid,ppo", 2.0
     base = [sys.executable, "-m", "agents.cli", "compare", "--seeds", seeds, "--policies", policies,
             "--no-plots", "--quiet", "--no-resume"] + (["--duration", f"{duration:g}"] if duration else [])
-    runs = {"serial": ["--workers", "1"], "workers2": ["--workers", "2"], "ray2": ["--ray", "--workers", "2"]}
+    port = _free_port()
+    runs = {"serial": ["--workers", "1"], "workers2": ["--workers", "2"], "ray2": ["--ray", "--workers", "2"],
+            "ray_existing": ["--ray-address", f"127.0.0.1:{port}"]}
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     tmp = Path(tempfile.mkdtemp(prefix="bench_scale_"))
     out: dict = {"compare_command": " ".join(["quad-formation", *base[3:]]), "compare_seeds": seeds,
                  "compare_policies": policies}
     results = {}
+    head = None
     try:
         for name, extra in runs.items():
+            if name == "ray_existing":
+                head = _start_ray_head(port, env, tmp)
             folder = tmp / name
             cmd = [*base, "--out", str(folder), *extra]
             out[f"{name}_load_before"] = _load()
@@ -92,15 +99,61 @@ def _compare(args) -> dict:
             results[name] = _results(folder)
         out["episodes"] = n
         serial = out["serial_wall_s"]
-        for name, workers in (("workers2", 2), ("ray2", 2)):
+        for name, workers in (("workers2", 2), ("ray2", 2), ("ray_existing", 2)):
             out[f"{name}_ratio"] = out[f"{name}_wall_s"] / serial
             out[f"{name}_speedup"] = serial / out[f"{name}_wall_s"]
             out[f"{name}_overhead_per_episode_s"] = (workers * out[f"{name}_wall_s"] - serial) / n
-        out["identical_results"] = results["workers2"] == results["serial"] == results["ray2"]
+        out["identical_results"] = all(results[k] == results["serial"] for k in runs)
+        _stop(head)
+        head = None
         out.update(_co_run(base, seeds, env, tmp))
     finally:
+        _stop(head)
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start_ray_head(port: int, env: dict, tmp: Path) -> subprocess.Popen:
+    """A Ray head with 2 CPUs on ``port``, as ``ray start --head --block`` (terminating it stops its
+    processes and nothing else, unlike ``ray stop``) in a temp dir of its own (so the address file it
+    leaves behind never redirects another ``ray.init()`` on this machine to it); returns once a driver
+    can connect."""
+    log = open(tmp / "ray_head.log", "w")
+    temp_dir = tempfile.mkdtemp(prefix="qfray")  # short: Ray's socket paths live under it
+    head = subprocess.Popen([sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block",
+                             "--port", str(port), "--num-cpus", "2", "--include-dashboard", "false",
+                             "--disable-usage-stats", "--temp-dir", temp_dir],
+                            env=env, stdout=log, stderr=subprocess.STDOUT)
+    head.temp_dir = temp_dir
+    probe = [sys.executable, "-c", f"import ray; ray.init(address='127.0.0.1:{port}', logging_level='ERROR')"]
+    deadline = time.monotonic() + 120
+    while subprocess.run(probe, env=env, capture_output=True).returncode != 0:
+        if head.poll() is not None or time.monotonic() > deadline:
+            _stop(head)
+            raise RuntimeError(f"the Ray head did not start: {(tmp / 'ray_head.log').read_text()[-2000:]}")
+        time.sleep(1.0)
+    return head
+
+
+def _stop(head: subprocess.Popen | None) -> None:
+    if head is None:
+        return
+    if head.poll() is None:
+        head.terminate()
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            head.kill()
+            head.wait()
+    shutil.rmtree(head.temp_dir, ignore_errors=True)
 
 
 def _co_run(base: list[str], seeds: str, env: dict, tmp: Path) -> dict:
@@ -139,7 +192,7 @@ def _rllib(steps: int, repeats: int) -> dict:
     except ImportError as e:
         return {"rllib": f"not measured: {e} (pip install 'quad-formation[rllib]' in its own venv)"}
     out: dict = {}
-    ray.init(num_cpus=3, include_dashboard=False, logging_level="ERROR")
+    ray.init(address="local", num_cpus=3, include_dashboard=False, logging_level="ERROR")
     try:
         for runners in (1, 2):
             algo = build_config(RllibSettings(num_env_runners=runners)).build_algo()
@@ -217,7 +270,9 @@ def rows(result: dict) -> list[tuple[str, str]]:
     if "serial_wall_s" in result:
         r.append(("compare command", f"{result['compare_command']} (episodes: {result['episodes']})"))
         for name, label in (("serial", "serial (--workers 1)"), ("workers2", "2 local workers"),
-                            ("ray2", "Ray, 2 CPUs")):
+                            ("ray2", "Ray, 2 CPUs"), ("ray_existing", "Ray, an existing 2-CPU instance")):
+            if f"{name}_wall_s" not in result:
+                continue
             text = f"{result[f'{name}_wall_s']:.1f} s wall (load {result[f'{name}_load_before']:.1f} before)"
             if name != "serial":
                 text += (f", {result[f'{name}_ratio']:.2f}x serial wall (speedup {result[f'{name}_speedup']:.2f}), "

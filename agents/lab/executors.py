@@ -44,6 +44,21 @@ THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NU
 """Environment variables set to 1 in worker processes (one core per worker)."""
 
 
+def preload_modules() -> list[str]:
+    """What a worker imports before its first task: torch, the harness and every policy's module."""
+    from agents.base import POLICIES
+
+    return ["torch", "agents.lab.episodes", *sorted({v.split(":")[0] for v in POLICIES.values()})]
+
+
+def _import_modules(names: list[str]) -> None:
+    """Import ``names`` (a Ray worker's preload task)."""
+    import importlib
+
+    for name in names:
+        importlib.import_module(name)
+
+
 @contextlib.contextmanager
 def _one_thread_env():
     """``THREAD_VARS`` set to 1 inside the block (for the processes started in it), restored after."""
@@ -169,10 +184,7 @@ class ProcessExecutor:
         method = start_method or ("forkserver" if sys.platform.startswith("linux") else "spawn")
         self._ctx = mp.get_context(method)
         if method == "forkserver":  # the server imports these once; every worker forks from it
-            from agents.base import POLICIES
-
-            self._ctx.set_forkserver_preload(["torch", "agents.lab.episodes",
-                                              *sorted({v.split(":")[0] for v in POLICIES.values()})])
+            self._ctx.set_forkserver_preload(preload_modules())
         self._method = method
         self._server_launched = False
         self._pool: list[_Worker] = []
@@ -348,11 +360,17 @@ class RayExecutor:
                                       "log_to_driver": True}
             if address:
                 kwargs["address"] = address
-            else:
-                kwargs["num_cpus"] = int(num_cpus or default_workers())
+            else:  # "local": a new instance even when `ray start` left one (or its address file) behind
+                kwargs.update(address="local", num_cpus=int(num_cpus or default_workers()))
             self.ray.init(**kwargs)
             self._started = True
         self.workers = int(self.ray.cluster_resources().get("CPU", 1))
+        # Ray starts fresh workers for every driver: have them import torch and the controllers now,
+        # while the caller sets up, not on their first episode (compare --seeds 0-9 here: against an
+        # existing instance 16.1-17.3 -> 15.4-15.8 s; on a local instance started here 18.3-18.9 ->
+        # 17.8-19.0 s, where Ray's own start-up competes for the same two cores)
+        preload = self.ray.remote(num_cpus=1, max_retries=0)(_import_modules)
+        self._preloads = [preload.remote(preload_modules()) for _ in range(self.workers)]
 
     def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
         ray = self.ray

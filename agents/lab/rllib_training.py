@@ -278,8 +278,8 @@ def train(settings: RllibSettings, out_dir: str | Path, name: str | None = None,
         kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": "WARNING"}
         if ray_address:
             kwargs["address"] = ray_address
-        else:
-            kwargs["num_cpus"] = settings.num_env_runners + 1
+        else:  # "local": a new instance even when `ray start` left one (or its address file) behind
+            kwargs.update(address="local", num_cpus=settings.num_env_runners + 1)
         ray.init(**kwargs)
     try:
         algo = build_config(settings).build_algo()

@@ -1,4 +1,4 @@
-"""``scripts/benchmark.py scale --quick``: the three executors run the same compare (slow: it starts
+"""``scripts/benchmark.py scale --quick``: every executor runs the same compare (slow: it starts
 worker processes and a Ray instance)."""
 
 from __future__ import annotations
@@ -21,6 +21,6 @@ def test_scale_section_quick(tmp_path):
                     "compare", "--json", str(out)], check=True, cwd=ROOT, timeout=900)
     data = json.loads(out.read_text())
     assert data["identical_results"] is True and data["episodes"] == 4
-    for name in ("serial", "workers2", "ray2"):
+    for name in ("serial", "workers2", "ray2", "ray_existing"):
         assert data[f"{name}_wall_s"] > 0
     assert data["workers2_speedup"] == pytest.approx(data["serial_wall_s"] / data["workers2_wall_s"])

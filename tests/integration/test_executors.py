@@ -77,9 +77,12 @@ def _cli_study_is_the_same(tmp_path, extra):
     assert runs["other"] == runs["serial"] and len(runs["serial"]) == 2
 
 
-def test_ray_is_bit_identical_to_serial(serial_results, tmp_path):
+def test_ray_is_bit_identical_to_serial(serial_results, tmp_path, monkeypatch):
     ray = pytest.importorskip("ray")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray workers cannot import tests/
+    # --ray starts a local instance even where Ray would otherwise connect to another one (RAY_ADDRESS, or
+    # the address file a `ray start` leaves behind): here a dead address
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")
     with make_executor(workers=2, ray=True) as ex:
         assert ex.name == "ray" and ex.workers == 2
         for p, o in POLICIES_UNDER_TEST:

@@ -46,6 +46,11 @@ def test_export_maps_the_rllib_module_onto_the_same_network(tmp_path):
 
     from agents.lab.rllib_training import build_config
 
+    import ray
+
+    started = not ray.is_initialized()
+    if started:  # "local": not whatever cluster an address file left behind on this machine names
+        ray.init(address="local", num_cpus=1, include_dashboard=False, logging_level="ERROR")
     settings = RllibSettings(num_env_runners=0, net_arch=(32, 16))
     algo = build_config(settings).build_algo()
     x = np.random.default_rng(0).uniform(-2, 2, (64, FeatureParallelEnv().features.size)).astype(np.float32)
@@ -62,6 +67,8 @@ def test_export_maps_the_rllib_module_onto_the_same_network(tmp_path):
         dist_inputs, values = next(iter(algo.learner_group.foreach_learner(forward))).get()
     finally:
         algo.stop()
+        if started:
+            ray.shutdown()
     export_policy(state, settings, tmp_path / "p")
     policy, _ = load_policy(tmp_path / "p")
     dim = policy.action_space.shape[0]
