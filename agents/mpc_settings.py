@@ -299,7 +299,8 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     horizon; we relax that to the infinite-horizon LQR cost-to-go of the final error under the
     MPC's own model and stage cost, per axis: the sampled double integrator ``[e, e_v]`` (period
     ``dt_s``) driven by the acceleration of each period, which the tilt lag makes
-    ``(1 - c_1) a(k-1) + c_1 a(k)`` (:func:`tilt_lag_weight`; the thrust axis always ``c_1 = 1``), so the state is augmented with the previous acceleration; the stage
+    ``(1 - c_1) a(k-1) + c_1 a(k)`` (:func:`tilt_lag_weight`; the thrust axis always ``c_1 = 1``), so
+    the state is augmented with the previous acceleration; the stage
     weights ``Q = diag(q, q_velocity)`` and the move penalty ``rho r (a(k) - a(k-1))^2`` in
     acceleration units (``u_x, u_y``: ``g du_scale``; ``U1``: ``du_scale / m``). The kernel takes the
     ``[e, e_v]`` block of that cost-to-go (the pending acceleration at its reference), times

@@ -38,7 +38,8 @@ translational tilt-lag convention (``MPCConfig.tilt_lag``: period ``j`` gets
 attitude for period 0 and the tilt planned for ``k + j - 1`` after it; "delay" ``c1 = 0``,
 "trapezoid" 1/2, "step_response" the built-in loop's; ``U1`` is never delayed) and the
 projection onto the tilt disc. ``observe`` receives the same kind of input for the elapsed
-period (the applied ``U1`` and that blend for the tilt). A model trained on period inputs of another convention should say so; the MPC's
+period (the applied ``U1`` and that blend for the tilt). A model trained on period inputs of
+another convention should say so; the MPC's
 ``tilt_lag`` can be set to match it.
 
 Plug-in: the MPC never looks at the predictor's class. A predictor may additionally

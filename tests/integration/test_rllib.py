@@ -41,12 +41,11 @@ def test_train_writes_checkpoints_and_a_policy_that_runs_without_ray(trained):
 
 def test_export_maps_the_rllib_module_onto_the_same_network(tmp_path):
     """The exported SB3 network gives the RLlib module's action means and values to float32 precision."""
+    import ray
     import torch
     from ray.rllib.core.columns import Columns
 
     from agents.lab.rllib_training import build_config
-
-    import ray
 
     started = not ray.is_initialized()
     if started:  # "local": not whatever cluster an address file left behind on this machine names
