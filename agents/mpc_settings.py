@@ -100,7 +100,7 @@ class MPCConfig:
     c1 0.3 / 0.4 / 0.5 / 0.6 / 0.75: IAE 1.157 / 1.133 / 1.127 / 1.139 / 1.202); "step_response"
     (built-in loop only): c1 is the period mean of that loop's linear step response
     (:func:`tilt_lag_weight`, 0.36 at the default gains and 4 Hz; seeds 100-109 against
-    "trapezoid": MPC IAE 1.107 -> 1.070, RNN-DE-MPC 1.179 -> 1.056, equal violations);
+    "trapezoid": MPC IAE 1.107 -> 1.068, RNN-DE-MPC 1.179 -> 1.075, equal violations);
     "none" (c1 = 1): the paper's literal model (the tilt acts at once), with which the
     translational loop oscillates (IAE x4 over the built-in loop). None (default): "step_response"
     over the built-in loop, "trapezoid" over a rotational MPC (:attr:`tilt_lag_mode`)."""
@@ -273,7 +273,7 @@ def tilt_lag_weight(config: PublicConfig, mpc: MPCConfig, dt_s: float) -> float:
     below the torque limits), averaged over the two axes: 0.36 at the default gains and 4 Hz.
     With a period start not at rest, or torques at their limits (tilt errors above ~0.12 rad), the
     true mean differs; measured, seeds 100-109: c1 0.2 / 0.3 / 0.35 / 0.4 / 0.5 gave MPC IAE
-    1.095 / 1.071 / 1.067 / 1.073 / 1.107.
+    1.095 / 1.071 / 1.067 / 1.073 / 1.107, and this function's 0.361 1.068.
     """
     mode = mpc.tilt_lag_mode
     if mode != "step_response":
