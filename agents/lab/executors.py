@@ -367,8 +367,9 @@ class RayExecutor:
         self.workers = int(self.ray.cluster_resources().get("CPU", 1))
         # Ray starts fresh workers for every driver: have them import torch and the controllers now,
         # while the caller sets up, not on their first episode (compare --seeds 0-9 here: against an
-        # existing instance 16.1-17.3 -> 15.4-15.8 s; on a local instance started here 18.3-18.9 ->
-        # 17.8-19.0 s, where Ray's own start-up competes for the same two cores)
+        # existing instance 15.8-17.3 s, mean 16.3 over 4 runs -> 15.4-15.8 s, mean 15.6 over 5; on a
+        # local instance started here 18.3-18.9 -> 17.8-19.0 s, where Ray's own start-up competes for
+        # the same two cores)
         preload = self.ray.remote(num_cpus=1, max_retries=0)(_import_modules)
         self._preloads = [preload.remote(preload_modules()) for _ in range(self.workers)]
 
