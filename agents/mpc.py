@@ -108,13 +108,17 @@ from .mpc_settings import (
 from .mpc_solver import ROT, TRANS, SubsystemMPC
 from .predictors import NominalPredictor, Predictor
 
+MPC_SETTINGS = tuple(f.name for f in dataclasses.fields(MPCConfig))
+"""The ``MPCConfig`` fields an MPC policy's ``**overrides`` take."""
+
 
 def resolve_settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any]) -> MPCConfig:
-    """``MPCConfig`` from a base config, a hierarchy name and field overrides (checked)."""
-    valid = {f.name for f in dataclasses.fields(MPCConfig)}
-    unknown = sorted(set(overrides) - valid)
+    """``MPCConfig`` from a base config, a hierarchy name and field overrides (checked; lists, as JSON
+    gives them on the command line, become tuples)."""
+    unknown = sorted(set(overrides) - set(MPC_SETTINGS))
     if unknown:
-        raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(valid)}")
+        raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(MPC_SETTINGS)}")
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
     if hierarchy is not None:
         return hierarchy_config(hierarchy, mpc_config, **overrides)
     base = mpc_config or MPCConfig()
@@ -142,6 +146,8 @@ class ConventionalMPC(PolicyBase):
 
     name = "mpc"
     default_hierarchy = "builtin"
+    override_names = MPC_SETTINGS
+    """What ``**overrides`` takes (``agents.cli.options.policy_arg_names`` checks ``--policy-arg`` against it)."""
 
     def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None,
                  predictor: Predictor | None = None, hierarchy: str | None = None, **overrides: Any) -> None:

@@ -228,7 +228,9 @@ def policy_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 def policy_arg_names(cls: type) -> list[str] | None:
     """Keyword arguments a policy class accepts after the config, following ``**kwargs`` up
-    the class hierarchy (None if a class takes arbitrary keywords all the way up)."""
+    the class hierarchy until a class that takes none, or that names what its ``**kwargs`` take
+    (``override_names``, e.g. the MPCs' ``MPCConfig`` fields); None if a class takes arbitrary
+    keywords all the way up."""
     names: list[str] = []
     for klass in cls.__mro__:
         init = klass.__dict__.get("__init__")
@@ -238,6 +240,8 @@ def policy_arg_names(cls: type) -> list[str] | None:
         names += [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
         if not any(p.kind is p.VAR_KEYWORD for p in params):
             return sorted(set(names))
+        if "override_names" in klass.__dict__:
+            return sorted({*names, *klass.override_names})
     return None
 
 

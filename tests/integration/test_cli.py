@@ -48,6 +48,19 @@ def test_evaluate_with_options(tmp_path, capsys):
     assert not list(tmp_path.glob("*.png"))
 
 
+def test_mpc_settings_as_policy_args(tmp_path, capsys):
+    """An MPC's ``MPCConfig`` fields are --policy-arg keywords (JSON lists become tuples) and reach the policy."""
+    argv = ["evaluate", "--policy", "mpc_fast", "--duration", "1", "--seeds", "0", "--no-plots", "--quiet"]
+    iae = {}
+    for name, extra in (("default", []), ("tuned", ["--policy-arg", "q_rate=[0.01,0.01,0.01]",
+                                                    "--policy-arg", "generations=3"])):
+        code, _, _ = _run([*argv, *extra, "--out", str(tmp_path / name)], capsys)
+        assert code == 0
+        summary = json.loads((tmp_path / name / "mpc_fast_paper_summary.json").read_text())
+        iae[name] = summary["episodes"][0]["metrics"]["iae"]
+    assert iae["tuned"] != iae["default"]
+
+
 @pytest.mark.parametrize("argv, expect", [
     (["evaluate", "--policy", "nope"], ["unknown policy 'nope'", "pid", "pid_translational"]),
     (["evaluate", "--scenario", "nope"], ["unknown scenario 'nope'", "paper", "figure_eight"]),
