@@ -36,6 +36,13 @@ def test_first_example_runs_whatever_crashes(seed):
     assert "quad_0" in out.getvalue()
 
 
+def test_every_readme_python_block_compiles():
+    blocks = _python_blocks(README)
+    assert len(blocks) >= 2
+    for i, code in enumerate(blocks):
+        compile(code, f"README.md python block {i}", "exec")
+
+
 def test_readme_tables_match_the_code():
     cfg = qf.make_config("paper")
     assert observation_table(ObservationLayout(cfg.n_quads, cfg.preview_steps)) in README
