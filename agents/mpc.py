@@ -76,7 +76,6 @@ Outputs are always finite, float32, inside the env's action space.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from typing import Any
@@ -97,32 +96,21 @@ from .mpc_cost import settings_vector
 from .mpc_settings import (
     FALLBACKS,
     HIERARCHIES,
+    MPC_SETTINGS,
     TILT_LAGS,
     MPCConfig,
-    hierarchy_config,
     limits_pair,
     lqr_terminal,
     move_scale,
+    resolve_settings,
     tilt_lag_weight,
 )
 from .mpc_solver import ROT, TRANS, SubsystemMPC
 from .predictors import NominalPredictor, Predictor
 
-MPC_SETTINGS = tuple(f.name for f in dataclasses.fields(MPCConfig))
-"""The ``MPCConfig`` fields an MPC policy's ``**overrides`` take."""
-
-
-def resolve_settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any]) -> MPCConfig:
-    """``MPCConfig`` from a base config, a hierarchy name and field overrides (checked; lists, as JSON
-    gives them on the command line, become tuples)."""
-    unknown = sorted(set(overrides) - set(MPC_SETTINGS))
-    if unknown:
-        raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(MPC_SETTINGS)}")
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
-    if hierarchy is not None:
-        return hierarchy_config(hierarchy, mpc_config, **overrides)
-    base = mpc_config or MPCConfig()
-    return dataclasses.replace(base, **overrides) if overrides else base
+NOT_SETTINGS = ("predictor", "weights_dir", "adapt", "adapt_config", "plant")
+"""Constructor keywords of the MPC policies (this module's, ``agents.rnn_mpc``'s, the harness oracle's)
+that are not ``MPCConfig`` fields."""
 
 
 class ConventionalMPC(PolicyBase):
@@ -152,9 +140,7 @@ class ConventionalMPC(PolicyBase):
     def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None,
                  predictor: Predictor | None = None, hierarchy: str | None = None, **overrides: Any) -> None:
         super().__init__(config)
-        if hierarchy is None and mpc_config is None:
-            hierarchy = self.default_hierarchy
-        self.mpc = m = resolve_settings(mpc_config, hierarchy, overrides)
+        self.mpc = m = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
         need = self._env_needs(m)
         if config.action_mode != need["action_mode"]:
             raise ValueError(f"{type(self).__name__} with inner_loop={m.inner_loop!r} needs action_mode="
@@ -186,17 +172,17 @@ class ConventionalMPC(PolicyBase):
                 "control_hz": m.env_control_hz, "preview_steps": m.horizon * m.steps_per_period}
 
     @classmethod
+    def settings_for(cls, **kwargs: Any) -> MPCConfig:
+        """The ``MPCConfig`` that ``cls(config, **kwargs)`` runs with (``mpc_config``, ``hierarchy``,
+        default ``default_hierarchy``, and ``MPCConfig`` field overrides; ``NOT_SETTINGS`` are ignored)."""
+        kw = {k: v for k, v in kwargs.items() if k not in NOT_SETTINGS}
+        return resolve_settings(kw.pop("mpc_config", None), kw.pop("hierarchy", None), kw, cls.default_hierarchy)
+
+    @classmethod
     def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
         """Action mode and control rate of the hierarchy, and a reference preview covering the
         translational horizon when that exceeds the default preview (3 steps)."""
-        kw = dict(kwargs)
-        kw.pop("predictor", None)
-        for k in ("weights_dir", "adapt", "adapt_config"):
-            kw.pop(k, None)
-        mpc_config, hierarchy = kw.pop("mpc_config", None), kw.pop("hierarchy", None)
-        if hierarchy is None and mpc_config is None:
-            hierarchy = cls.default_hierarchy
-        need = cls._env_needs(resolve_settings(mpc_config, hierarchy, kw))
+        need = cls._env_needs(cls.settings_for(**kwargs))
         out: dict[str, Any] = {"action_mode": need["action_mode"], "control_hz": need["control_hz"]}
         if need["preview_steps"] > PublicConfig.preview_steps:
             out["preview_steps"] = need["preview_steps"]
@@ -205,11 +191,7 @@ class ConventionalMPC(PolicyBase):
     @classmethod
     def loops(cls, **kwargs: Any) -> str:
         """Its loops and rates, one line (e.g. for the comparison tables)."""
-        kw = {k: v for k, v in kwargs.items() if k not in ("predictor", "weights_dir", "adapt", "adapt_config")}
-        mpc_config, hierarchy = kw.pop("mpc_config", None), kw.pop("hierarchy", None)
-        if hierarchy is None and mpc_config is None:
-            hierarchy = cls.default_hierarchy
-        m = resolve_settings(mpc_config, hierarchy, kw)
+        m = cls.settings_for(**kwargs)
         outer = f"translational DE-MPC {m.translational_hz:g} Hz"
         if m.inner_loop == "builtin":
             return f"{outer} / built-in attitude PD 100 Hz"
@@ -479,17 +461,9 @@ class RateLimitedHierarchicalMPC(HierarchicalMPC):
 
     name = "mpc_fast_rate_limited"
 
-    def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None,
-                 predictor: Predictor | None = None, hierarchy: str | None = None, **overrides: Any) -> None:
-        super().__init__(config, mpc_config, predictor, hierarchy, **{"rate_limits": "table2", **overrides})
-
     @classmethod
-    def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
-        return super().env_overrides(**{"rate_limits": "table2", **kwargs})
-
-    @classmethod
-    def loops(cls, **kwargs: Any) -> str:
-        return super().loops(**{"rate_limits": "table2", **kwargs})
+    def settings_for(cls, **kwargs: Any) -> MPCConfig:
+        return super().settings_for(**{"rate_limits": "table2", **kwargs})
 
 
 class PaperMPC(ConventionalMPC):

@@ -347,12 +347,34 @@ Q^eta = 1.25 I: 1.124 / 130, 1.35 I: 1.107 / 141, 1.5 I: 1.085 / 155 (over 5 %).
 1.25 I, the least IAE with a margin under the 5 % violation bound the PID sets were held to."""
 
 
+MPC_SETTINGS = tuple(f.name for f in dataclasses.fields(MPCConfig))
+"""The ``MPCConfig`` field names (what an MPC policy's ``**overrides`` take)."""
+
+
+def _checked(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` with known names only (else ``ValueError``); lists, as JSON gives them on the
+    command line, become tuples."""
+    unknown = sorted(set(overrides) - set(MPC_SETTINGS))
+    if unknown:
+        raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(MPC_SETTINGS)}")
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+
+
 def hierarchy_config(name: str, base: MPCConfig | None = None, **overrides: Any) -> MPCConfig:
     """``MPCConfig`` of the named hierarchy (``HIERARCHIES``) with field ``overrides``."""
     if name not in HIERARCHIES:
         raise ValueError(f"unknown hierarchy {name!r}; valid: {sorted(HIERARCHIES)}")
-    valid = {f.name for f in dataclasses.fields(MPCConfig)}
-    unknown = sorted(set(overrides) - valid)
-    if unknown:
-        raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(valid)}")
-    return dataclasses.replace(base or MPCConfig(), **{**HIERARCHIES[name], **overrides})
+    return dataclasses.replace(base or MPCConfig(), **{**HIERARCHIES[name], **_checked(overrides)})
+
+
+def resolve_settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any],
+                     default_hierarchy: str | None = None) -> MPCConfig:
+    """``MPCConfig`` from a base config, a hierarchy name (``default_hierarchy`` when neither is
+    given) and field overrides (checked)."""
+    if hierarchy is None and mpc_config is None:
+        hierarchy = default_hierarchy
+    if hierarchy is not None:
+        return hierarchy_config(hierarchy, mpc_config, **overrides)
+    overrides = _checked(overrides)
+    base = mpc_config or MPCConfig()
+    return dataclasses.replace(base, **overrides) if overrides else base

@@ -33,7 +33,7 @@ import numpy as np
 
 from quad_formation_env.config import PublicConfig
 
-from .mpc import ConventionalMPC, MPCConfig, resolve_settings
+from .mpc import ConventionalMPC, MPCConfig
 from .predictors import Predictor, check_batch, check_subsystem
 from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
 from .weights_io import load_weights
@@ -242,9 +242,7 @@ class RNNMPC(ConventionalMPC):
                  weights_dir: str | Path | None = None, adapt: bool | None = None,
                  adapt_config: AdaptConfig | None = None,
                  hierarchy: str | None = None, **overrides: Any) -> None:
-        if hierarchy is None and mpc_config is None:
-            hierarchy = self.default_hierarchy
-        settings = resolve_settings(mpc_config, hierarchy, overrides)
+        settings = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
         if predictor is None:
             periods = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
             predictor = RNNPredictor.from_dir(config, weights_dir, ADAPT_DEFAULT if adapt is None else bool(adapt),

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
+import numpy as np
+from numba import njit
+
+from .jit import JIT
 from .state import INPUT_DIM, INPUT_NAMES
 
 TRANSLATIONAL_NAMES = ("U1", "u_x", "u_y")
@@ -29,6 +33,14 @@ def from_normalized(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndar
     if bad.any():
         phys[bad] = a[bad]
     return phys
+
+
+@njit(inline="always", **JIT)
+def from_normalized_nb(x, low, high):
+    """Compiled twin of ``from_normalized`` for one component ``x`` of the box ``[low, high]``."""
+    if not math.isfinite(x):
+        return x
+    return (high + low) / 2 + (high - low) / 2 * min(max(x, -1.0), 1.0)
 
 
 def hover_action(config) -> np.ndarray:

@@ -41,7 +41,6 @@ every key of the single env's info.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -52,6 +51,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit
 
+from .actions import from_normalized_nb
 from .config import EnvConfig, config_keywords, make_config, unexpected_keywords
 from .core import SwarmCore
 from .jit import LEAF
@@ -289,7 +289,7 @@ def _zero_rows(arr: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 @njit(**LEAF)
 def _actions_nb(act, low, high, resetting, prev, phys, norm_clipped):
-    """Normalized ``act (M, N A)`` -> physical ``phys (M, N, A)`` as ``actions.from_normalized`` (non-finite
+    """Normalized ``act (M, N A)`` -> physical ``phys (M, N, A)`` (``actions.from_normalized_nb``; non-finite
     values pass through), the previous actions for the sub-envs in ``resetting``; ``norm_clipped (M, N)``:
     a component outside [-1, 1]."""
     m_envs, n, a = phys.shape
@@ -299,12 +299,7 @@ def _actions_nb(act, low, high, resetting, prev, phys, norm_clipped):
             for j in range(a):
                 x = act[m, i * a + j]
                 flag = flag or abs(x) > 1.0
-                if resetting[m]:
-                    phys[m, i, j] = prev[m, i, j]
-                elif math.isfinite(x):
-                    phys[m, i, j] = (high[j] + low[j]) / 2 + (high[j] - low[j]) / 2 * min(max(x, -1.0), 1.0)
-                else:
-                    phys[m, i, j] = x
+                phys[m, i, j] = prev[m, i, j] if resetting[m] else from_normalized_nb(x, low[j], high[j])
             norm_clipped[m, i] = flag
 
 

@@ -14,11 +14,9 @@ configuration because the class says ``harness_plant = True``.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from agents.mpc import ConventionalMPC, MPCConfig
-from agents.mpc_settings import hierarchy_config
 from quad_formation_env.config import EnvConfig, PublicConfig
 
 from .identification import OraclePredictor
@@ -42,12 +40,7 @@ class OracleMPC(ConventionalMPC):
         if not isinstance(plant, EnvConfig):
             raise ValueError("OracleMPC needs the env's EnvConfig as plant= (it is a harness-only reference; "
                              "evaluate('oracle_mpc', ...) passes it)")
-        if hierarchy is None and mpc_config is None:
-            hierarchy = self.default_hierarchy
-        if hierarchy is not None:
-            settings = hierarchy_config(hierarchy, mpc_config, **overrides)
-        else:
-            settings = dataclasses.replace(mpc_config or MPCConfig(), **overrides)
+        settings = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
         sub = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
         predictor = _MultiRateOracle(plant, sub, settings.n_substeps)
         super().__init__(config, settings, predictor)
