@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.sac.policies import SACPolicy
@@ -38,6 +37,7 @@ from quad_formation_env.observations import ObservationLayout
 from quad_formation_env.state import ATTITUDE, RATES, VELOCITY, wrap_angle
 
 from .base import PolicyBase
+from .dense import Actor
 from .weights_io import RL_FORMAT, read_policy_metadata, read_policy_tensors
 
 WEIGHTS_DIR = Path(__file__).parent / "weights"
@@ -300,6 +300,7 @@ class RLPolicy(PolicyBase):
             raise ValueError(f"this policy was trained for n_quads={self.features.layout.n_quads}, preview_steps="
                              f"{self.features.layout.preview_steps}; the env has {config.n_quads}, "
                              f"{config.preview_steps}")
+        self.actor = Actor.from_sb3(self.policy)
         self.deterministic = bool(deterministic)
         self.reset()
 
@@ -314,25 +315,13 @@ class RLPolicy(PolicyBase):
         """The action mode the policy was trained with."""
         return {"action_mode": read_policy_metadata(weights or DEFAULT_WEIGHTS)["action"]["mode"]}
 
-    def reset(self, seed: int | None = None) -> None:
-        super().reset(seed)
-        self._torch_rng = torch.Generator().manual_seed(int(self.rng.integers(2**62)))
-
     def act_normalized(self, features: np.ndarray) -> np.ndarray:
-        """``(B, F)`` features -> ``(B, A)`` normalized actions in [-1, 1]."""
-        with torch.no_grad():
-            x = torch.as_tensor(np.asarray(features, dtype=np.float32))
-            if self.deterministic:
-                a = self.policy._predict(x, deterministic=True)
-            else:
-                dist = self.policy.get_distribution(x) if isinstance(self.policy, ActorCriticPolicy) else None
-                if dist is None:
-                    mean, log_std, _ = self.policy.actor.get_action_dist_params(x)
-                    a = torch.tanh(mean + log_std.exp() * torch.randn(mean.shape, generator=self._torch_rng))
-                else:
-                    mean, std = dist.distribution.mean, dist.distribution.stddev
-                    a = mean + std * torch.randn(mean.shape, generator=self._torch_rng)
-        return np.clip(a.numpy(), -1.0, 1.0)
+        """``(B, F)`` features -> ``(B, A)`` normalized actions in [-1, 1] (float64; the compiled
+        ``agents.dense.Actor``, so no torch thread count changes a bit). Sampling draws its
+        standard-normal noise from the policy's generator (``reset(seed)``)."""
+        features = np.asarray(features, dtype=np.float32)
+        noise = None if self.deterministic else self.rng.standard_normal((features.shape[0], self.scaling.dim))
+        return np.clip(self.actor(features, noise), -1.0, 1.0)
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         obs, live = self.stack_observations(observations, self.config.agents)

@@ -17,7 +17,8 @@ import json
 import sys
 from pathlib import Path
 
-SECTIONS = {"env": "bench_env", "mpc": "bench_mpc", "vector": "bench_vector", "scale": "bench_scale"}
+SECTIONS = {"env": "bench_env", "mpc": "bench_mpc", "vector": "bench_vector", "scale": "bench_scale",
+            "policy": "bench_policy"}
 """Section name -> module in scripts/."""
 
 HERE = Path(__file__).resolve().parent

@@ -146,7 +146,10 @@ class RNNWeights:
 
 # ---------------------------------------------------------------- compiled predictor
 
-_JIT = {**JIT, "fastmath": {"contract", "reassoc", "nsz", "arcp"}}
+_JIT = {**JIT, "fastmath": {"contract", "nsz"}}
+"""Fused multiply-add and signed zeros only: reassociation and approximate reciprocals would let the
+vectorized loop body and its scalar remainder round differently, so a rollout's bits would depend on
+how many rollouts share its weights."""
 
 
 @njit(inline="always", **_JIT)

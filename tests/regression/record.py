@@ -3,7 +3,7 @@
     PYTHONPATH=. python tests/regression/record.py
 
 Runs ``episodes.run`` for every name in ``agents.base.POLICIES`` and writes the values with
-the commit they were recorded at.
+the commit they were recorded at and the machine's ``floating_point_signature``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from episodes import SCENARIO, SEED, STEPS, run  # noqa: E402
+from episodes import SCENARIO, SEED, STEPS, floating_point_signature, run  # noqa: E402
 
 
 def main() -> int:
@@ -24,6 +24,7 @@ def main() -> int:
 
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True).stdout
     data = {"commit": commit.strip(), "scenario": SCENARIO, "seed": SEED, "steps": STEPS,
+            "floating_point_signature": floating_point_signature(),
             "policies": {name: run(name) for name in sorted(POLICIES)}}
     path = HERE / "recorded_episodes.json"
     path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
