@@ -302,14 +302,20 @@ def _episode_settings(cfg: DataConfig, seed: int, e: int) -> str:
                        "format_version": FORMAT_VERSION}, sort_keys=True)
 
 
-def _stored(path: Path, settings: str) -> dict[str, Any] | None:
+def _stored(path: Path, settings: str, code: str) -> tuple[dict[str, Any] | None, str]:
+    """``(arrays, "reused")`` of a stored episode, or ``(None, why)`` (``"other code"``: same settings,
+    another ``code_fingerprint``)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             if str(data["settings"]) != settings:
-                return None
-            return {k: data[k] for k in data.files if k != "settings"}
+                return None, "other settings"
+            if "code" not in data.files or str(data["code"]) != code:
+                return None, "other code"
+            return {k: data[k] for k in data.files if k not in ("settings", "code")}, "reused"
+    except FileNotFoundError:
+        return None, "missing"
     except (OSError, ValueError, KeyError):
-        return None
+        return None, "unreadable"
 
 
 def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = False, executor: Any = None,
@@ -319,10 +325,12 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
 
     ``executor`` (``agents.lab.executors``; default serial) flies the episodes (``fly_episode``),
     with the same arrays whatever the executor. With ``store_dir`` each episode is written there
-    as it finishes (``episode_<e>_<key>.npz``, atomic) and, with ``resume``, episodes already
-    there with the same settings are read back; ``log`` gets one line about them."""
+    as it finishes (``episode_<e>_<key>.npz``, atomic, with the ``code_fingerprint``) and, with
+    ``resume``, episodes already there with the same settings and code are read back; ``log``
+    gets one line about them, and one about those made by other code (flown again)."""
     from .episodes import atomic_write
     from .executors import SerialExecutor
+    from .provenance import code_fingerprint
 
     cfg = config or DataConfig()
     t0 = time.perf_counter()
@@ -331,8 +339,17 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
     store = Path(store_dir) if store_dir is not None else None
     paths = [store / f"episode_{e:04d}_{hashlib.sha256(s.encode()).hexdigest()[:12]}.npz" if store else None
              for e, s in enumerate(settings)]
-    episodes: list[Any] = [_stored(p, s) if store and resume else None for p, s in zip(paths, settings, strict=True)]
+    code = json.dumps(code_fingerprint(), sort_keys=True)
+    episodes: list[Any] = [None] * cfg.n_episodes
+    stale = 0
+    if store is not None and resume:
+        for e, (p, s) in enumerate(zip(paths, settings, strict=True)):
+            episodes[e], why = _stored(p, s, code)
+            stale += why == "other code"
     todo = [e for e, r in enumerate(episodes) if r is None]
+    if log is not None and stale:
+        log(f"{stale} stored episode{'s were' if stale > 1 else ' was'} made by other code: flying "
+            f"{'them' if stale > 1 else 'it'} again")
     if log is not None and store is not None and len(todo) < cfg.n_episodes:
         log(f"resuming: {cfg.n_episodes - len(todo)} of {cfg.n_episodes} episodes read from {store}")
     bar = progress_bar(cfg.n_episodes, progress, "episodes", unit="ep")
@@ -348,7 +365,8 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
         episodes[e] = o.value
         if store is not None:
             store.mkdir(parents=True, exist_ok=True)
-            atomic_write(paths[e], lambda p, v=o.value, s=settings[e]: np.savez(p, settings=np.array(s), **v))
+            atomic_write(paths[e], lambda p, v=o.value, s=settings[e]: np.savez(p, settings=np.array(s),
+                                                                                code=np.array(code), **v))
     bar.close()
     if errors:
         raise RuntimeError(f"{len(errors)} of {cfg.n_episodes} episodes failed ({'; '.join(errors[:3])})"

@@ -11,16 +11,20 @@ pool and Ray results bit-identical; only the measured compute times ``ms_*`` dif
 ``run_episodes(tasks, executor, store)`` returns one ``EpisodeResult`` or ``Failure`` per
 task, in task order, with one progress bar over all of them. With an ``EpisodeStore``:
 
-- every finished episode is written at once (``<key>_seed<k>.json`` with its settings and
-  metrics, plus ``<key>_seed<k>.npz`` with the record when it has one), each file written
-  to a temporary name and renamed (atomic), the JSON last: a run killed at any moment,
-  SIGKILL included, leaves only complete episodes and loses only those in flight;
-- with ``resume=True`` an episode whose JSON is on disk with the same settings (and a
-  record when one is needed) is read back instead of flown. The metrics go through JSON
-  exactly (``repr`` floats round-trip), so a resumed run's summary equals an uninterrupted
-  one's. Settings = policy, constructor keywords, scenario, overrides, seed and package
-  version; the code's commit is not part of them: after changing the code, rerun with
-  ``resume=False`` (``--no-resume``) or into a fresh folder.
+- every finished episode is written at once (``<key>_seed<k>.json`` with its settings, the
+  code fingerprint and the metrics, plus ``<key>_seed<k>.npz`` with the record when it has
+  one), each file written to a temporary name and renamed (atomic), the JSON last: a run
+  killed at any moment, SIGKILL included, leaves only complete episodes and loses only those
+  in flight;
+- with ``resume=True`` an episode whose JSON is on disk with the same settings and the same
+  code fingerprint (and a record when one is needed) is read back instead of flown. The
+  metrics go through JSON exactly (``repr`` floats round-trip), so a resumed run's summary
+  equals an uninterrupted one's. Settings = policy, constructor keywords, scenario,
+  overrides, seed and scoring grid; they name the file (``EpisodeTask.key``). The
+  fingerprint (``provenance.code_fingerprint``: package version, SHA-256 of the env's and the
+  controllers' sources and the shipped weights, numpy / numba / torch / SB3 / Gymnasium /
+  PettingZoo versions) is only stored: an episode with the same settings made by other code
+  is flown again (its file overwritten), and ``log`` says how many once.
 
 A task whose worker died twice, or that raised, is a ``Failure`` (seed and one-line reason);
 the others go on, and the caller reports it.
@@ -46,13 +50,13 @@ from typing import Any
 
 import numpy as np
 
-import quad_formation_env
 from agents.base import POLICIES, Policy, policy_class
 from quad_formation_env.config import SCENARIOS, PublicConfig, make_config
 from quad_formation_env.metrics import EpisodeRecord, EpisodeRecorder, compute_metrics
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
 from .executors import Executor, SerialExecutor
+from .provenance import code_fingerprint
 
 PolicySpec = str | type | Callable[[PublicConfig], Policy]
 """A registry name (``agents.base.POLICIES``), a policy class, or a factory ``config -> Policy``
@@ -184,7 +188,7 @@ def progress_bar(total: int, enabled: bool, desc: str, unit: str = "seed"):
     return tqdm(total=total, desc=desc, unit=unit)
 
 
-STORE_FORMAT = "quad-formation-episode/1"
+STORE_FORMAT = "quad-formation-episode/2"
 
 
 def is_timing(metric: str) -> bool:
@@ -217,10 +221,10 @@ class EpisodeTask:
         raise ValueError(f"an EpisodeTask needs a registry name or a policy class (picklable), got {p!r}")
 
     def settings(self) -> dict[str, Any]:
-        """JSON-ready: everything that determines the episode (see the module docstring)."""
+        """JSON-ready: everything the task says about the episode (see the module docstring); the code that
+        flies it is ``provenance.code_fingerprint``."""
         return jsonable({"policy": self.policy_id(), "policy_kwargs": self.policy_kwargs, "scenario": self.scenario,
-                         "overrides": self.overrides, "seed": int(self.seed), "grid_hz": self.grid_hz,
-                         "package_version": quad_formation_env.__version__})
+                         "overrides": self.overrides, "seed": int(self.seed), "grid_hz": self.grid_hz})
 
     def key(self) -> str:
         """12 hex digits of the SHA-256 of the settings without the seed (one per condition)."""
@@ -308,25 +312,38 @@ class EpisodeStore:
         stem = task.stem()
         return self.folder / f"{stem}.json", self.folder / f"{stem}.npz"
 
-    def load(self, task: EpisodeTask):
-        """The stored ``EpisodeResult`` of ``task``, or ``None`` if missing, unreadable or different."""
+    def lookup(self, task: EpisodeTask) -> tuple[EpisodeResult | None, str]:
+        """``(stored EpisodeResult, "reused")``, or ``(None, why)``: ``"missing"``, ``"unreadable"``,
+        ``"other settings"`` or ``"other code"`` (same settings, another ``code_fingerprint``)."""
         js, npz = self.paths(task)
         try:
             data = json.loads(js.read_text())
-        except (OSError, json.JSONDecodeError):
-            return None
-        if data.get("format") != STORE_FORMAT or data.get("settings") != task.settings():
-            return None
+        except FileNotFoundError:
+            return None, "missing"
+        except (OSError, ValueError):
+            return None, "unreadable"
+        if not isinstance(data, dict) or data.get("settings") != task.settings():
+            return None, "other settings"
+        if data.get("format") != STORE_FORMAT or data.get("code") != code_fingerprint():
+            return None, "other code"
         record = None
         if task.record:
             if not data.get("record_file"):
-                return None
+                return None, "other settings"
             try:
                 record = EpisodeRecord.load_npz(npz)
             except (OSError, ValueError, KeyError):
-                return None
-        return EpisodeResult(int(data["seed"]), data["metrics"], bool(data["completed"]), int(data["steps"]), record,
-                             float(data.get("wall_s", 0.0)))
+                return None, "unreadable"
+        try:
+            return EpisodeResult(int(data["seed"]), data["metrics"], bool(data["completed"]), int(data["steps"]),
+                                 record, float(data.get("wall_s", 0.0))), "reused"
+        except (KeyError, TypeError, ValueError):
+            return None, "unreadable"
+
+    def load(self, task: EpisodeTask):
+        """The stored ``EpisodeResult`` of ``task``, or ``None`` if missing, unreadable, different or made by
+        other code (``lookup`` says which)."""
+        return self.lookup(task)[0]
 
     def save(self, task: EpisodeTask, result) -> None:
         """Write ``result`` (record first, then the JSON that marks the episode done)."""
@@ -334,9 +351,9 @@ class EpisodeStore:
         js, npz = self.paths(task)
         if result.record is not None:
             atomic_write(npz, result.record.save_npz)
-        data = {"format": STORE_FORMAT, "settings": task.settings(), "seed": int(result.seed),
-                "completed": bool(result.completed), "steps": int(result.steps), "metrics": result.metrics,
-                "wall_s": float(result.wall_s),
+        data = {"format": STORE_FORMAT, "settings": task.settings(), "code": code_fingerprint(),
+                "seed": int(result.seed), "completed": bool(result.completed), "steps": int(result.steps),
+                "metrics": result.metrics, "wall_s": float(result.wall_s),
                 "record_file": npz.name if result.record is not None else None}
         atomic_write(js, lambda p: p.write_text(json.dumps(data, indent=1, sort_keys=True)))
 
@@ -347,13 +364,19 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
     """One ``EpisodeResult`` or ``Failure`` per task, in task order (see the module docstring).
 
     ``executor`` defaults to ``SerialExecutor``; a single remaining task always runs here
-    (a worker would only add its start-up). ``log`` gets one line about resumed episodes."""
+    (a worker would only add its start-up). ``log`` gets one line about resumed episodes and
+    one about stored episodes made by other code."""
     tasks = list(tasks)
     out: list[Any] = [None] * len(tasks)
+    stale = 0
     if store is not None and resume:
         for i, t in enumerate(tasks):
-            out[i] = store.load(t)
+            out[i], why = store.lookup(t)
+            stale += why == "other code"
     todo = [i for i, r in enumerate(out) if r is None]
+    if log is not None and stale:
+        log(f"{stale} stored episode{'s were' if stale > 1 else ' was'} made by other code: flying "
+            f"{'them' if stale > 1 else 'it'} again")
     if log is not None and store is not None and len(todo) < len(tasks):
         log(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} episodes read from {store.folder}")
     bar = progress_bar(len(tasks), progress, desc, unit="episode")
