@@ -15,6 +15,8 @@ missing optional extra: the message names the ``pip install`` to run). Every err
 line on stderr, and every check runs before any episode: ``--out`` (a row's ``output``
 kind) and the extras a command ``needs`` are checked by ``main`` itself. A command with an
 output folder records what it wrote in ``<out>/<stem>_manifest.json`` (``agents.lab.manifest``).
+130 / 143: interrupted by SIGINT / SIGTERM (``agents.lab.interrupts``): one line on stderr names the
+finished episodes kept and the command that resumes.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.lab import manifest
+from agents.lab import interrupts, manifest
 
 from . import compare, evaluate, rl, rnn
 from .options import LoadError, OneLineParser, Subcommand, UsageError, check_output, parse_seeds, require_extra
@@ -51,10 +53,21 @@ def build_parser(commands: Sequence[Subcommand] | None = None) -> argparse.Argum
 
 
 def main(argv: Sequence[str] | None = None, commands: Sequence[Subcommand] | None = None) -> int:
-    """Parse ``argv`` (default: ``sys.argv[1:]``), run the subcommand, return its exit code."""
+    """Parse ``argv`` (default: ``sys.argv[1:]``), run the subcommand, return its exit code.
+
+    SIGINT and SIGTERM at any moment stop it through ``agents.lab.interrupts.guard``: workers stopped,
+    finished episodes kept, one line naming them and the command that resumes, exit code 130 / 143.
+    Called without ``argv`` (the console script, which exits next) a signal after the command exits quietly."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    name = "quad-formation" + (f" {words[0]}" if words and not words[0].startswith("-") else "")
+    return interrupts.guard(name, shlex.join(["quad-formation", *words]), lambda: _main(words, commands),
+                            exiting=argv is None)
+
+
+def _main(argv: list[str], commands: Sequence[Subcommand] | None) -> int:
     parser = build_parser(commands)
     args = parser.parse_args(argv)
-    args._command_line = shlex.join(["quad-formation", *(sys.argv[1:] if argv is None else argv)])
+    args._command_line = shlex.join(["quad-formation", *argv])
     cmd: Subcommand = args._cmd
     out = getattr(args, "out", None) if cmd.output else None
     try:

@@ -179,6 +179,8 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
 def _finish(study: Study, args: argparse.Namespace, table: str, figures: Callable[[dict], list[Path]],
             t0: float) -> int:
     """Print the table, draw the figures, write ``<kind>.json`` and ``<kind>_table.md``; exit code."""
+    from agents.lab.episodes import atomic_write
+
     print(table, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.no_plots:
@@ -187,7 +189,7 @@ def _finish(study: Study, args: argparse.Namespace, table: str, figures: Callabl
     study.settings["command_wall_s"] = time.perf_counter() - t0
     study.settings["command_line"] = command_line(args)
     json_path = study.save(args.out / f"{study.kind}.json")
-    (args.out / f"{study.kind}_table.md").write_text(table + "\n")
+    atomic_write(args.out / f"{study.kind}_table.md", lambda p: p.write_text(table + "\n"))
     print(f"episodes {study.wall_s:.1f} s, total wall time {study.settings['command_wall_s']:.1f} s; "
           f"results in {json_path}")
     ran = sum(len(d) for d in study.results.values())

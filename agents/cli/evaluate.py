@@ -43,6 +43,7 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     from agents.lab import plots
+    from agents.lab.episodes import atomic_write
     from agents.lab.evaluation import evaluate
 
     overrides, kwargs, _ = checked_setup(args)
@@ -54,7 +55,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     table = result.table()
     print(table)
     stem = f"{args.policy}_{args.scenario}"
-    (args.out / f"{stem}_table.txt").write_text(table + "\n")
+    atomic_write(args.out / f"{stem}_table.txt", lambda p: p.write_text(table + "\n"))
     seed = args.seeds[0] if args.plot_seed is None else args.plot_seed
     if not args.no_plots and seed in result.seeds:
         record = result.episodes[result.seeds.index(seed)].record

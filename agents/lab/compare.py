@@ -124,9 +124,13 @@ class Study:
         }
 
     def save(self, path: str | Path) -> Path:
+        """Write ``to_dict()`` as JSON to ``path`` (atomic)."""
+        from .episodes import atomic_write
+
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=1, sort_keys=True))
+        text = json.dumps(self.to_dict(), indent=1, sort_keys=True)
+        atomic_write(path, lambda p: p.write_text(text))
         return path
 
 

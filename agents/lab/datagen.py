@@ -327,7 +327,9 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
     with the same arrays whatever the executor. With ``store_dir`` each episode is written there
     as it finishes (``episode_<e>_<key>.npz``, atomic, with the ``code_fingerprint``) and, with
     ``resume``, episodes already there with the same settings and code are read back; ``log``
-    gets one line about them, and one about those made by other code (flown again)."""
+    gets one line about them, and one about those made by other code (flown again). A signal
+    never cuts an episode's writing (``interrupts.run_tasks``; ``interrupts.KEPT`` counts them)."""
+    from . import interrupts
     from .episodes import atomic_write
     from .executors import SerialExecutor
     from .provenance import code_fingerprint
@@ -342,10 +344,17 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
     code = json.dumps(code_fingerprint(), sort_keys=True)
     episodes: list[Any] = [None] * cfg.n_episodes
     stale = 0
+    if store is not None:
+        interrupts.KEPT.watch(store)
     if store is not None and resume:
+        for p in paths:  # kept unless read back as something else
+            if p.exists():
+                interrupts.KEPT.add(store, p.name)
         for e, (p, s) in enumerate(zip(paths, settings, strict=True)):
             episodes[e], why = _stored(p, s, code)
-            stale += why == "other code"
+            if episodes[e] is None:
+                interrupts.KEPT.discard(store, p.name)
+                stale += why == "other code"
     todo = [e for e, r in enumerate(episodes) if r is None]
     if log is not None and stale:
         log(f"{stale} stored episode{'s were' if stale > 1 else ' was'} made by other code: flying "
@@ -356,18 +365,24 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
     bar.update(cfg.n_episodes - len(todo))
     ex = executor if executor is not None and len(todo) > 1 else SerialExecutor()
     errors = []
-    for o in ex.imap(fly_episode, [(cfg, seed, e) for e in todo]):
+
+    def finished(o) -> None:
         e = todo[o.index]
         bar.update(1)
         if o.error is not None:
             errors.append(f"episode {e}: {o.error}")
-            continue
+            return
         episodes[e] = o.value
         if store is not None:
             store.mkdir(parents=True, exist_ok=True)
             atomic_write(paths[e], lambda p, v=o.value, s=settings[e]: np.savez(p, settings=np.array(s),
                                                                                 code=np.array(code), **v))
-    bar.close()
+            interrupts.KEPT.add(store, paths[e].name)
+
+    try:
+        interrupts.run_tasks(ex, fly_episode, [(cfg, seed, e) for e in todo], finished)
+    finally:
+        bar.close()
     if errors:
         raise RuntimeError(f"{len(errors)} of {cfg.n_episodes} episodes failed ({'; '.join(errors[:3])})"
                            + ("; the others are stored: rerun to resume" if store is not None else ""))

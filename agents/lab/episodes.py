@@ -15,7 +15,7 @@ task, in task order, with one progress bar over all of them. With an ``EpisodeSt
   code fingerprint and the metrics, plus ``<key>_seed<k>.npz`` with the record when it has
   one), each file written to a temporary name and renamed (atomic), the JSON last: a run
   killed at any moment, SIGKILL included, leaves only complete episodes and loses only those
-  in flight;
+  in flight; SIGINT / SIGTERM lose none that a worker finished (``agents.lab.interrupts``);
 - with ``resume=True`` an episode whose JSON is on disk with the same settings and the same
   code fingerprint (and a record when one is needed) is read back instead of flown. The
   metrics go through JSON exactly (``repr`` floats round-trip), so a resumed run's summary
@@ -55,6 +55,7 @@ from quad_formation_env.config import SCENARIOS, PublicConfig, make_config
 from quad_formation_env.metrics import EpisodeRecord, EpisodeRecorder, compute_metrics
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
+from . import interrupts
 from .executors import Executor, SerialExecutor
 from .provenance import code_fingerprint
 
@@ -365,14 +366,23 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
 
     ``executor`` defaults to ``SerialExecutor``; a single remaining task always runs here
     (a worker would only add its start-up). ``log`` gets one line about resumed episodes and
-    one about stored episodes made by other code."""
+    one about stored episodes made by other code. ``interrupts.KEPT`` follows the store's
+    finished episodes of these tasks; a signal never cuts an episode's writing."""
     tasks = list(tasks)
     out: list[Any] = [None] * len(tasks)
     stale = 0
+    if store is not None:
+        interrupts.KEPT.watch(store.folder)
     if store is not None and resume:
+        stems = [t.stem() for t in tasks]
+        for t, stem in zip(tasks, stems, strict=True):  # kept unless read back as something else
+            if store.paths(t)[0].exists():
+                interrupts.KEPT.add(store.folder, stem)
         for i, t in enumerate(tasks):
             out[i], why = store.lookup(t)
-            stale += why == "other code"
+            if out[i] is None:
+                interrupts.KEPT.discard(store.folder, stems[i])
+                stale += why == "other code"
     todo = [i for i, r in enumerate(out) if r is None]
     if log is not None and stale:
         log(f"{stale} stored episode{'s were' if stale > 1 else ' was'} made by other code: flying "
@@ -382,16 +392,20 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
     bar = progress_bar(len(tasks), progress, desc, unit="episode")
     bar.update(len(tasks) - len(todo))
     ex = executor if executor is not None and len(todo) > 1 else SerialExecutor()
+
+    def finished(o) -> None:
+        i = todo[o.index]
+        if o.error is None:
+            out[i] = o.value
+            if store is not None:
+                store.save(tasks[i], o.value)
+                interrupts.KEPT.add(store.folder, tasks[i].stem())
+        else:
+            out[i] = Failure(int(tasks[i].seed), o.error)
+        bar.update(1)
+
     try:
-        for o in ex.imap(fly, [tasks[i] for i in todo]):
-            i = todo[o.index]
-            if o.error is None:
-                out[i] = o.value
-                if store is not None:
-                    store.save(tasks[i], o.value)
-            else:
-                out[i] = Failure(int(tasks[i].seed), o.error)
-            bar.update(1)
+        interrupts.run_tasks(ex, fly, [tasks[i] for i in todo], finished)
     finally:
         bar.close()
     return out

@@ -50,6 +50,7 @@ from quad_formation_env.parallel_env import QuadFormationParallelEnv
 from .episodes import (  # one episode: defined there, used and re-exported here
     EpisodeResult,
     PolicySpec,
+    atomic_write,
     build_config,
     build_policy,
     jsonable,
@@ -118,7 +119,7 @@ class EvaluationResult:
         }
 
     def save(self, out_dir: str | Path) -> Path:
-        """Write the per-seed ``.npz`` records and the JSON summary; returns the summary's path."""
+        """Write the per-seed ``.npz`` records and the JSON summary (each atomic); returns the summary's path."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         stem = f"{safe_name(self.policy)}_{safe_name(self.scenario)}"
@@ -126,10 +127,11 @@ class EvaluationResult:
         for e in self.episodes:
             if e.record is not None:
                 path = out / f"{stem}_seed{e.seed}.npz"
-                e.record.save_npz(path)
+                atomic_write(path, e.record.save_npz)
                 files.append(path.name)
         summary = out / f"{stem}_summary.json"
-        summary.write_text(json.dumps({**self.to_dict(), "record_files": files}, indent=2, sort_keys=True))
+        text = json.dumps({**self.to_dict(), "record_files": files}, indent=2, sort_keys=True)
+        atomic_write(summary, lambda p: p.write_text(text))
         return summary
 
 

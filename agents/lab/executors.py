@@ -24,6 +24,12 @@ module-level function and the tasks picklable (registry names, dataclasses, arra
 A Python exception raised by ``fn`` is deterministic (the same task raises again), so it is
 reported at once, never retried. ``make_executor(workers, ray, ray_address)`` picks one;
 ``MissingExtraError`` says which extra to install when Ray is asked for but missing.
+
+Interrupts (``agents.lab.interrupts``): workers ignore SIGINT (they are in sessions of their own, so a
+Ctrl-C to the terminal does not reach them anyway) and the forkserver starts with SIGINT and
+SIGTERM blocked; the parent stops them all (``interrupts.stop_children``). ``SerialExecutor`` and
+``ProcessExecutor`` have safe points (``safe_points``): a deferred signal is raised there, after
+the results the workers already sent have been handed over, so ``interrupts.run_tasks`` loses none.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import signal
 import sys
 import threading
 import traceback
@@ -38,6 +45,8 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any
+
+from . import interrupts
 
 RAY_EXTRA = "pip install 'quad-formation[ray]'"
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
@@ -107,11 +116,13 @@ class SerialExecutor:
 
     name = "serial"
     workers = 1
+    safe_points = True
 
     def imap(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Outcome]:
         for i, task in enumerate(tasks):
             try:
-                value = fn(task)
+                with interrupts.allowed():  # a signal stops the task in flight at once
+                    value = fn(task)
             except Exception as e:  # noqa: BLE001 -- reported per task; the run goes on
                 yield Outcome(i, error=describe(e))
             else:
@@ -136,6 +147,9 @@ def _one_thread() -> None:
 
 def _worker_main(conn) -> None:
     """Worker loop: receive ``(index, fn, task)``, send ``(index, ok, value or error)``; ``None`` stops."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the workers
+    if hasattr(signal, "pthread_sigmask"):  # blocked in the forkserver (``_launch_server``)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.SIGNALS)
     if hasattr(os, "setsid"):
         os.setsid()  # a session (hence a scheduler autogroup) of its own, as Ray's workers have
     _one_thread()
@@ -151,12 +165,18 @@ def _worker_main(conn) -> None:
             return
         index, fn, task = msg
         try:
-            conn.send((index, True, fn(task)))
+            reply = (index, True, fn(task))
         except Exception as e:  # noqa: BLE001 -- sent back as the task's error
             detail = describe(e)
             if os.environ.get("QUAD_FORMATION_DEBUG"):
                 detail += "\n" + traceback.format_exc()
-            conn.send((index, False, detail))
+            reply = (index, False, detail)
+        try:
+            conn.send(reply)
+        except OSError:  # the parent is gone
+            return
+        except Exception as e:  # noqa: BLE001 -- a value that does not pickle: the task's error
+            conn.send((index, False, describe(e)))
 
 
 _WARM = -1
@@ -176,6 +196,7 @@ class ProcessExecutor:
     """``workers`` local worker processes (see the module docstring); started on first use."""
 
     name = "processes"
+    safe_points = True
 
     def __init__(self, workers: int | None = None, start_method: str | None = None) -> None:
         self.workers = int(workers or default_workers())
@@ -190,8 +211,10 @@ class ProcessExecutor:
         self._pool: list[_Worker] = []
         self._starting: threading.Thread | None = None
         self._start_error: BaseException | None = None
+        self._stopping = False
         self._lock = threading.Lock()
         self._warm_msg: tuple | None = None
+        interrupts.register(self)
 
     def start(self) -> ProcessExecutor:
         """Start every worker now, in the background: the forkserver imports torch and the controllers
@@ -202,7 +225,7 @@ class ProcessExecutor:
 
             def fill() -> None:
                 try:
-                    while len(self._pool) < self.workers:
+                    while len(self._pool) < self.workers and not self._stopping:
                         w = self._spawn()
                         with self._lock:
                             self._pool.append(w)
@@ -215,9 +238,12 @@ class ProcessExecutor:
         return self
 
     def _started(self) -> None:
-        """Wait for a background ``start``; raise what it raised."""
+        """Wait for a background ``start`` (a safe point: a deferred signal is raised here); raise what it
+        raised."""
         if self._starting is not None:
-            self._starting.join()
+            while self._starting.is_alive():
+                self._starting.join(0.1)
+                interrupts.check()
             self._starting = None
             if self._start_error is not None:
                 error, self._start_error = self._start_error, None
@@ -225,11 +251,14 @@ class ProcessExecutor:
 
     def _launch_server(self) -> None:
         """Launch the forkserver (once) with ``THREAD_VARS`` at 1: it and every worker forked from it
-        see them. Its preload runs in the background; the first fork waits for it."""
+        see them. Its preload runs in the background; the first fork waits for it. It starts with SIGINT
+        and SIGTERM blocked (a Ctrl-C to the process group would kill it in its preload with a traceback);
+        the resource tracker is started first, as it unblocks them in the thread that starts it."""
         if self._method == "forkserver" and not self._server_launched:
-            with _one_thread_env():
-                from multiprocessing import forkserver
+            from multiprocessing import forkserver, resource_tracker
 
+            resource_tracker.ensure_running()
+            with _one_thread_env(), interrupts.signals_blocked():
                 forkserver.ensure_running()
             self._server_launched = True
 
@@ -263,8 +292,12 @@ class ProcessExecutor:
         while len(self._pool) < min(self.workers, len(tasks)):
             self._pool.append(self._spawn())
         busy = sum(w.task is not None for w in self._pool)  # warming up
+        wake = interrupts.wakeup_fd()
         try:
             while pending or busy:
+                if interrupts.pending():  # a safe point: hand over what the workers already sent, then stop
+                    yield from self._sent(attempts)
+                    interrupts.check()
                 for w in self._pool:
                     if w.task is None and pending:
                         i = pending.pop()
@@ -272,14 +305,14 @@ class ProcessExecutor:
                         w.task = i
                         w.conn.send((i, fn, tasks[i]))
                         busy += 1
-                by_handle = {}
+                by_handle: dict[Any, _Worker] = {}
                 for w in self._pool:
                     if w.task is not None:
                         by_handle[w.conn] = w
                         by_handle[w.process.sentinel] = w
-                for handle in wait(list(by_handle)):
-                    w = by_handle[handle]
-                    if w.task is None:  # both its pipe and its sentinel fired
+                for handle in wait([*by_handle, *([] if wake is None else [wake])]):
+                    w = by_handle.get(handle)
+                    if w is None or w.task is None:  # the wake-up pipe, or both its pipe and its sentinel fired
                         continue
                     i = w.task
                     got = None
@@ -310,11 +343,30 @@ class ProcessExecutor:
             self.close(kill=True)
             raise
 
+    def _sent(self, attempts: list[int]) -> Iterator[Outcome]:
+        """The results the busy workers have sent and this process has not read yet."""
+        for w in self._pool:
+            if w.task is None or w.task == _WARM:
+                continue
+            try:
+                if not w.conn.poll():
+                    continue
+                _, ok, value = w.conn.recv()
+            except (EOFError, OSError):
+                continue
+            i, w.task = w.task, None
+            yield Outcome(i, value if ok else None, None if ok else value, attempts[i])
+
     def close(self, kill: bool = False) -> None:
-        try:
-            self._started()
-        except BaseException:  # noqa: BLE001 -- closing: a failed start leaves nothing to close
-            pass
+        """Stop the workers: ask idle ones to exit (``kill``: kill them all) and wait for them."""
+        self._stopping = True  # a background start forks no more workers
+        if kill and interrupts.interrupted() and self._starting is not None:
+            self._starting.join(0.2)
+            if self._starting.is_alive():  # waiting for the forkserver's preload: cut it short
+                interrupts.stop_forkserver(hard=False)
+        if self._starting is not None:  # a failed start leaves nothing to close
+            self._starting.join()
+            self._starting, self._start_error = None, None
         for w in self._pool:
             try:
                 if kill or w.task is not None:
@@ -330,12 +382,19 @@ class ProcessExecutor:
                 w.process.join(1.0)
             w.conn.close()
         self._pool = []
+        self._stopping = False
+
+    def kill_now(self) -> None:
+        """SIGKILL every worker, without locks or waiting (from a signal handler)."""
+        for w in list(self._pool):
+            with contextlib.suppress(Exception):
+                w.process.kill()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
-        self.close()
+        self.close(kill=exc[0] is not None)
 
 
 def _import_ray():

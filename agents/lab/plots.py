@@ -192,10 +192,13 @@ def save_overlay(records: Mapping[str, EpisodeRecord], path: str | Path, dpi: in
 
 
 def save_figure(fig, path: str | Path, dpi: int) -> Path:
-    """Write ``fig`` to ``path`` (folders created); returns the path."""
+    """Write ``fig`` to ``path`` (folders created; atomic: an interrupt leaves no half-written figure);
+    returns the path."""
+    from .episodes import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=dpi))
     return path
 
 
@@ -211,7 +214,7 @@ def labelled(records: Sequence[tuple[str, EpisodeRecord]]) -> dict[str, EpisodeR
 
 
 def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Path:
-    """Write ``(H, W, 3)`` uint8 frames to ``path``: ``.gif`` (Pillow, no ffmpeg needed) or
+    """Write ``(H, W, 3)`` uint8 frames to ``path`` (atomic): ``.gif`` (Pillow, no ffmpeg needed) or
     ``.mp4`` (needs the ``imageio-ffmpeg`` or ``av`` package; a clear error otherwise)."""
     import imageio.v3 as iio
 
@@ -221,12 +224,14 @@ def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float) 
         raise ValueError("no frames to write")
     if not fps > 0:
         raise ValueError(f"fps must be > 0, got {fps}")
+    from .episodes import atomic_write
+
     path.parent.mkdir(parents=True, exist_ok=True)
     stack = np.stack([np.asarray(f, dtype=np.uint8) for f in frames])
     if path.suffix.lower() == ".gif":
-        iio.imwrite(path, stack, extension=".gif", duration=1000.0 / fps, loop=0)
+        atomic_write(path, lambda p: iio.imwrite(p, stack, extension=".gif", duration=1000.0 / fps, loop=0))
     else:
-        iio.imwrite(path, stack, extension=".mp4", fps=fps)
+        atomic_write(path, lambda p: iio.imwrite(p, stack, extension=".mp4", fps=fps))
     return path
 
 
