@@ -266,7 +266,7 @@ class ProcessExecutor:
         if self._method == "forkserver":
             self._launch_server()
             return _Worker(self._ctx)
-        with _one_thread_env():
+        with _one_thread_env(), interrupts.signals_blocked():  # the worker unblocks them once it ignores SIGINT
             return _Worker(self._ctx)
 
     def warm(self, fn: Callable[[Any], Any], arg: Any) -> None:

@@ -299,9 +299,9 @@ def guard(name: str, command_line: str, run: Callable[[], int], exiting: bool = 
     _S.__dict__.update(_State(installed=True, wake=wake, name=name, command_line=command_line).__dict__)
     KEPT.clear()
     try:
-        for s in SIGNALS:
-            signal.signal(s, _on_signal)
         try:
+            for s in SIGNALS:
+                signal.signal(s, _on_signal)
             return run()
         except KeyboardInterrupt as e:
             if _S.signum is None:  # a KeyboardInterrupt raised by other code
@@ -312,8 +312,8 @@ def guard(name: str, command_line: str, run: Callable[[], int], exiting: bool = 
             return 128 + _S.signum
     finally:
         _S.defer += 1  # from here a first signal is only noted: the command's outcome stands
-        for s, handler in old.items():
-            signal.signal(s, _exit_quietly if exiting else handler)
+        for s, handler in old.items():  # None: a handler not set from Python
+            signal.signal(s, _exit_quietly if exiting else signal.SIG_DFL if handler is None else handler)
         for fd in wake:
             os.close(fd)
         _S.__dict__.update(_State().__dict__)
