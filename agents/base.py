@@ -14,7 +14,6 @@ with them while the scenario, seeds, disturbance realization and scoring stay th
 
 from __future__ import annotations
 
-import importlib
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -59,6 +58,26 @@ class PolicyBase:
             return "outer 4 Hz / built-in attitude PD at the physics rate (100 Hz)"
         return "[U1..U4] at the env's control rate"
 
+    @classmethod
+    def check_env(cls, config: PublicConfig, **kwargs: Any) -> None:
+        """``ValueError`` naming the fix when ``config`` lacks a field value that ``env_overrides(**kwargs)``
+        asks for (a hand-built env that does not fit the policy)."""
+        need = cls.env_overrides(**kwargs)
+        have = {k: getattr(config, k) for k in need if hasattr(config, k)}
+        def fits(k: str, v: Any) -> bool:
+            if k == "preview_steps":
+                return have[k] >= v
+            if isinstance(v, float):
+                return abs(float(have[k]) - v) <= 1e-9 * max(1.0, abs(v))
+            return have[k] == v
+
+        wrong = {k: v for k, v in need.items() if k in have and not fits(k, v)}
+        if wrong:
+            got = ", ".join(f"{k}={have[k]!r}" for k in wrong)
+            want = ", ".join(f"{k}={v!r}" for k, v in wrong.items())
+            raise ValueError(f"{cls.__name__} needs an env with {want}, this one has {got}; build it with "
+                             f"agents.make_env(policy, scenario) (or pass **env_overrides() to the env)")
+
     def reset(self, seed: int | None = None) -> None:
         self.rng = np.random.default_rng(seed)
 
@@ -77,33 +96,3 @@ class PolicyBase:
             row, col = np.argwhere(bad)[0]
             raise ValueError(f"observation of {live[row]} has a non-finite value at index {col}")
         return obs, live
-
-
-POLICIES: dict[str, str] = {
-    "pid": "agents.pid:CascadedPID",
-    "pid_translational": "agents.pid:TranslationalPID",
-    "pid_fast": "agents.pid:FastCascadedPID",
-    "pid_rate_limited": "agents.pid:RateLimitedPID",
-    "mpc": "agents.mpc:ConventionalMPC",
-    "mpc_fast": "agents.mpc:HierarchicalMPC",
-    "mpc_fast_rate_limited": "agents.mpc:RateLimitedHierarchicalMPC",
-    "mpc_paper": "agents.mpc:PaperMPC",
-    "rnn_mpc": "agents.rnn_mpc:RNNMPC",
-    "rnn_mpc_fast": "agents.rnn_mpc:HierarchicalRNNMPC",
-    "rnn_mpc_paper": "agents.rnn_mpc:PaperRNNMPC",
-    "ppo": "agents.rl:RLPolicy",
-}
-"""Policy names the harness and the CLI accept -> ``module:Class``."""
-
-
-def policy_class(name: str) -> type:
-    """The class registered under ``name``."""
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; valid: {sorted(POLICIES)}")
-    module, cls = POLICIES[name].split(":")
-    return getattr(importlib.import_module(module), cls)
-
-
-def make_policy(name: str, config: PublicConfig, **kwargs: Any) -> Policy:
-    """Build the policy registered under ``name`` from an env's public configuration."""
-    return policy_class(name)(config, **kwargs)

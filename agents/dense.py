@@ -124,6 +124,14 @@ def _dense_layers(modules) -> list[tuple[np.ndarray, np.ndarray, str]]:
     return [tuple(layer) for layer in layers]
 
 
+def dense_layers_from_state(arrays: dict[str, np.ndarray], prefix: str, activation: str
+                            ) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """The ``(W, b, activation)`` layers of an ``nn.Sequential`` of Linear layers (each followed by
+    ``activation``) from a state dict's ``{prefix}{i}.weight`` / ``.bias`` arrays, in index order."""
+    index = sorted({int(k[len(prefix):].split(".")[0]) for k in arrays if k.startswith(prefix)})
+    return [(arrays[f"{prefix}{i}.weight"], arrays[f"{prefix}{i}.bias"], activation) for i in index]
+
+
 LOG_STD_RANGE = (-20.0, 2.0)
 """SAC's clamp of its state-dependent log standard deviation (SB3's ``LOG_STD_MIN``, ``LOG_STD_MAX``)."""
 
@@ -172,4 +180,4 @@ class Actor:
         return np.tanh(a) if self.squash else a
 
 
-__all__ = ["ACTIVATION_CODES", "Actor", "DenseNet", "LOG_STD_RANGE"]
+__all__ = ["ACTIVATION_CODES", "Actor", "DenseNet", "LOG_STD_RANGE", "dense_layers_from_state"]

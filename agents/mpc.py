@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -113,8 +114,13 @@ NOT_SETTINGS = ("predictor", "weights_dir", "adapt", "adapt_config", "plant")
 that are not ``MPCConfig`` fields."""
 
 
-class ConventionalMPC(PolicyBase):
-    """Conventional DE-MPC: the hierarchical MPC above with the nominal physics as its model.
+PREDICTORS = ("nominal", "rnn")
+"""Named prediction models: the nominal physics ("conventional MPC") or the shipped dynamical RNN
+("RNN-DE-MPC", ``agents.rnn_mpc.RNNPredictor``)."""
+
+
+class HierarchicalMPC(PolicyBase):
+    """The hierarchical DE-MPC above; its prediction model is an option.
 
     Seeded by ``reset(seed)`` (its own ``Generator``; the DE draws from it).
 
@@ -122,10 +128,15 @@ class ConventionalMPC(PolicyBase):
         config: the env's ``public_config`` (built with ``env_overrides``: action mode, control
             rate and preview length follow the hierarchy).
         mpc_config: settings (default ``MPCConfig()``: the "builtin" hierarchy).
-        predictor: the prediction model; default ``NominalPredictor`` at each subsystem's period.
+        predictor: ``"nominal"`` (default: the nominal physics at each subsystem's period),
+            ``"rnn"`` (the dynamical RNN, ``RNNPredictor.from_dir(config, weights_dir, adapt,
+            adapt_config)``) or a ready ``Predictor``.
         hierarchy: a ``HIERARCHIES`` name applied over ``mpc_config`` (``"builtin"``, ``"fast"``,
-            ``"paper"``); default: the class's ``default_hierarchy`` when no ``mpc_config`` is given.
-        **overrides: ``MPCConfig`` fields, e.g. ``ConventionalMPC(cfg, generations=20)``.
+            ``"paper"``); default ``"builtin"`` when no ``mpc_config`` is given.
+        weights_dir: with ``predictor="rnn"``: folder of ``rnn_*.safetensors/json`` (default: the shipped).
+        adapt: with ``predictor="rnn"``: online adaptation eq. (27) on, or off (``ADAPT_DEFAULT``).
+        adapt_config: with ``predictor="rnn"``: ``AdaptConfig`` of the online law.
+        **overrides: ``MPCConfig`` fields, e.g. ``HierarchicalMPC(cfg, generations=20)``.
 
     ``diagnostics`` after each ``act``: ``infeasible`` (agent -> subsystems flagged this step),
     ``n_infeasible`` (running counts per subsystem), ``best_cost`` and ``penalty`` (per subsystem
@@ -133,26 +144,36 @@ class ConventionalMPC(PolicyBase):
     """
 
     name = "mpc"
-    default_hierarchy = "builtin"
     override_names = MPC_SETTINGS
     """What ``**overrides`` takes (``agents.cli.options.policy_arg_names`` checks ``--policy-arg`` against it)."""
 
     def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None,
-                 predictor: Predictor | None = None, hierarchy: str | None = None, **overrides: Any) -> None:
+                 predictor: str | Predictor | None = None, hierarchy: str | None = None,
+                 weights_dir: str | Path | None = None, adapt: bool | None = None, adapt_config: Any = None,
+                 **overrides: Any) -> None:
         super().__init__(config)
         self.mpc = m = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
         need = self._env_needs(m)
-        if config.action_mode != need["action_mode"]:
-            raise ValueError(f"{type(self).__name__} with inner_loop={m.inner_loop!r} needs action_mode="
-                             f"{need['action_mode']!r} (see env_overrides), got {config.action_mode!r}")
-        if abs(config.control_hz - need["control_hz"]) > 1e-9:
-            raise ValueError(f"{type(self).__name__} with inner_loop={m.inner_loop!r} needs control_hz="
-                             f"{need['control_hz']:g} (see env_overrides), got {config.control_hz:g}")
+        if config.action_mode != need["action_mode"] or abs(config.control_hz - need["control_hz"]) > 1e-9:
+            self.check_env(config, mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
         if config.preview_steps < need["preview_steps"]:
             raise ValueError(f"the MPC needs preview_steps >= {need['preview_steps']} (horizon x steps per "
-                             f"period), got {config.preview_steps}; build the env with env_overrides()")
+                             f"period), got {config.preview_steps}; build the env with agents.make_env(policy, "
+                             f"scenario) or env_overrides()")
         self.periods = {"translational": 1.0 / m.translational_hz, "rotational": 1.0 / m.rotational_hz}
-        if predictor is None:
+        name = predictor if isinstance(predictor, str) or predictor is None else None
+        if name is not None and name not in PREDICTORS:
+            raise ValueError(f"unknown predictor {name!r}; valid: {', '.join(PREDICTORS)} or a Predictor")
+        if name != "rnn" and (weights_dir is not None or adapt is not None or adapt_config is not None):
+            raise ValueError("weights_dir, adapt and adapt_config configure predictor='rnn'")
+        if name == "rnn":
+            from .rnn_mpc import ADAPT_DEFAULT, RNNPredictor
+
+            predictor = RNNPredictor.from_dir(config, weights_dir, ADAPT_DEFAULT if adapt is None else bool(adapt),
+                                              adapt_config, periods=self.periods)
+            if type(self).name == HierarchicalMPC.name:
+                self.name = "rnn_mpc"
+        elif name == "nominal" or predictor is None:
             predictor = NominalPredictor(config, m.n_substeps, periods=self.periods)
         own = getattr(predictor, "periods", None)
         if own is not None and any(abs(own[s] - self.periods[s]) > 1e-12 for s in self._subsystems(m)):
@@ -174,9 +195,14 @@ class ConventionalMPC(PolicyBase):
     @classmethod
     def settings_for(cls, **kwargs: Any) -> MPCConfig:
         """The ``MPCConfig`` that ``cls(config, **kwargs)`` runs with (``mpc_config``, ``hierarchy``,
-        default ``default_hierarchy``, and ``MPCConfig`` field overrides; ``NOT_SETTINGS`` are ignored)."""
+        default ``"builtin"``, and ``MPCConfig`` field overrides; ``NOT_SETTINGS`` are ignored)."""
         kw = {k: v for k, v in kwargs.items() if k not in NOT_SETTINGS}
-        return resolve_settings(kw.pop("mpc_config", None), kw.pop("hierarchy", None), kw, cls.default_hierarchy)
+        return resolve_settings(kw.pop("mpc_config", None), kw.pop("hierarchy", None), kw, "builtin")
+
+    @classmethod
+    def resolve_kwargs(cls, **kwargs: Any) -> dict[str, Any]:
+        """``kwargs`` with the settings resolved into one validated ``mpc_config`` (``settings_for``)."""
+        return {"mpc_config": cls.settings_for(**kwargs), **{k: v for k, v in kwargs.items() if k in NOT_SETTINGS}}
 
     @classmethod
     def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
@@ -448,30 +474,4 @@ class ConventionalMPC(PolicyBase):
         return np.stack([phi, theta, psi], axis=-1)
 
 
-class HierarchicalMPC(ConventionalMPC):
-    """``ConventionalMPC`` over a rotational DE-MPC at 20 Hz (hierarchy "fast")."""
-
-    name = "mpc_fast"
-    default_hierarchy = "fast"
-
-
-class RateLimitedHierarchicalMPC(HierarchicalMPC):
-    """``HierarchicalMPC`` whose rotational MPC also penalizes predicted Euler rates beyond Table 2's
-    1 rad/s (``rate_limits="table2"``): the counterpart of ``agents.pid.RateLimitedPID``."""
-
-    name = "mpc_fast_rate_limited"
-
-    @classmethod
-    def settings_for(cls, **kwargs: Any) -> MPCConfig:
-        return super().settings_for(**{"rate_limits": "table2", **kwargs})
-
-
-class PaperMPC(ConventionalMPC):
-    """``ConventionalMPC`` as the paper's literal hierarchy: both MPCs at 4 Hz (hierarchy "paper")."""
-
-    name = "mpc_paper"
-    default_hierarchy = "paper"
-
-
-__all__ = ["MPCConfig", "ConventionalMPC", "HierarchicalMPC", "RateLimitedHierarchicalMPC", "PaperMPC", "FALLBACKS",
-           "TILT_LAGS", "HIERARCHIES", "move_scale"]
+__all__ = ["MPCConfig", "HierarchicalMPC", "FALLBACKS", "TILT_LAGS", "HIERARCHIES", "PREDICTORS", "move_scale"]

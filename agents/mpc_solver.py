@@ -1,4 +1,4 @@
-"""One subsystem's DE-MPC at its own period (used twice by ``agents.mpc.ConventionalMPC``).
+"""One subsystem's DE-MPC at its own period (used twice by ``agents.mpc.HierarchicalMPC``).
 
 ``SubsystemMPC`` holds what one MPC of the hierarchy carries from one of its periods to the
 next, per agent: the input applied last (``u_prev``, for the move term), the previous plan

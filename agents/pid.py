@@ -1,4 +1,4 @@
-"""Cascaded PID baselines (DESIGN section 7): ``CascadedPID`` and ``TranslationalPID``.
+"""The cascaded PID baseline: ``CascadedPID``, its inner loop an option (``HIERARCHIES``).
 
 Algorithm, per agent and control step (``dt = config.control_dt_s``, 0.25 s in the paper):
 
@@ -9,9 +9,9 @@ Algorithm, per agent and control step (``dt = config.control_dt_s``, 0.25 s in t
    vertical component into ``[m * min_lift_mps2, U1_max]``; horizontal part scaled so the
    tilt stays within ``max_tilt_rad``; then the horizontal part shrunk so ``|f| <= U1_max``
    (altitude has priority). ``U1 = |f|``, ``u_x = f_x / U1``, ``u_y = f_y / U1`` (eq. 1).
-3. ``TranslationalPID`` stops here and outputs ``[U1, u_x, u_y]``; the env's built-in
-   attitude loop (``quad_formation_env.attitude``) closes the inner loop at the physics rate.
-4. ``CascadedPID``: eq. (1) inverted with ``psi_r`` (``dynamics.tilt_from_translational``)
+3. Over the built-in loop (``hierarchy="builtin"``) it stops here and outputs ``[U1, u_x, u_y]``;
+   the env's attitude loop (``quad_formation_env.attitude``) closes the inner loop at the physics rate.
+4. Otherwise (``"fast"``, ``"paper"``): eq. (1) inverted with ``psi_r`` (``dynamics.tilt_from_translational``)
    gives ``phi_c, theta_c``; an **attitude PID** on ``(phi_c, theta_c, psi_r)`` gives
    ``U2..U4``. It reuses ``attitude.attitude_torques`` (PD in angular-acceleration units,
    scaled by the nominal inertia and clipped to Table 2) with the integral folded into the
@@ -31,16 +31,16 @@ observation raises ``ValueError``; outputs are float32, finite and inside the ac
 (``CONTROL_DT_S``); at a faster rate the same attitude gains act as a PD with natural
 frequency 4 rad/s (re-deriving deadbeat gains there would saturate the torques).
 
-- ``"tuned"`` (``CascadedPID`` default). Attitude: ``kp = (16, 16, 7.84)`` [1/s^2],
+- ``"tuned"`` (``"paper"`` default). Attitude: ``kp = (16, 16, 7.84)`` [1/s^2],
   ``kd = (6, 6, 4.62)`` [1/s], ``ki = 0``. Position: ``kp = 1.5`` [1/s^2], ``kd = 2.5`` [1/s],
   ``ki = (0.2, 0.2, 0.4)`` [1/s^3], integral bound (2, 2, 3) m/s^2, tilt cap 0.8 rad.
-- ``"tuned_translational"`` (``TranslationalPID`` default, over the built-in attitude loop at
+- ``"tuned_translational"`` (``"builtin"`` default, over the built-in attitude loop at
   100 Hz). Position: ``kp = 1.5``, ``kd = 3.0``, ``ki = (0.2, 0.2, 0.4)``, tilt cap 0.6 rad (the
   built-in loop's cap).
-- ``"fast"`` (``FastCascadedPID``: position loop 4 Hz, attitude PID 20 Hz). Position: ``kp = 1.5``,
+- ``"fast"`` (``"fast"`` default: position loop 4 Hz, attitude PID 20 Hz). Position: ``kp = 1.5``,
   ``kd = 2.5``, ``ki = (0.2, 0.2, 0.4)``, tilt cap 0.6 rad; attitude ``from_pole(0.4, 0.05,
   yaw_pole=0.6)`` (kp 144, kd 20.4 for roll and pitch).
-- ``"fast_rate_limited"`` (``RateLimitedPID``): ``"fast"`` with the implied rate setpoint clamped
+- ``"fast_rate_limited"`` (preset ``pid/fast-rate-limited``): ``"fast"`` with the implied rate setpoint clamped
   to Table 2's 1 rad/s (``max_rate_radps``).
 - ``"datagen"`` (``agents.lab.datagen``): gentle and rate-limited, to keep the training data inside
   Table 2: position ``kp = 0.6, kd = 1.6, ki = (0.1, 0.1, 0.2)``, tilt cap 0.4 rad; attitude
@@ -285,48 +285,94 @@ def attitude_pid(
 # ---------------------------------------------------------------- policies
 
 
-class _PIDBase(PolicyBase):
-    """Shared outer loop; subclasses decide what to output."""
+HIERARCHIES: dict[str, dict[str, Any]] = {
+    "builtin": {"action_mode": "translational", "control_hz": None, "outer_hz": None, "gains": "tuned_translational"},
+    "fast": {"action_mode": "thrust_torque", "control_hz": 20.0, "outer_hz": 1.0 / CONTROL_DT_S, "gains": "fast"},
+    "paper": {"action_mode": "thrust_torque", "control_hz": None, "outer_hz": None, "gains": "tuned"},
+}
+"""Inner loops of ``CascadedPID``: the env's action mode, the control rate it needs (None: the scenario's),
+the position loop's rate (None: every control step) and the default gain set.
 
-    default_gains = "tuned"
-    action_mode = "thrust_torque"
+- ``"builtin"``: the position PID alone outputs ``[U1, u_x, u_y]``; the env's built-in attitude loop
+  closes the inner loop at the physics rate.
+- ``"fast"``: position PID at 4 Hz, held over 5 steps of the attitude PID at 20 Hz.
+- ``"paper"``: both loops at the control rate (the paper's 4 Hz)."""
+
+
+class CascadedPID(PolicyBase):
+    """Cascaded PID (module docstring): position PID -> eq. (1) inverted -> attitude PID, or the
+    position PID over the env's built-in attitude loop.
+
+    Args:
+        config: the env's ``public_config`` (built for ``env_overrides(hierarchy=...)``).
+        hierarchy: a ``HIERARCHIES`` name (default ``"builtin"``).
+        gains: a ``GAIN_SETS`` name (default: the hierarchy's).
+        position_gains, attitude_gains: replace the set's.
+
+    Outputs ``[U1, u_x, u_y]`` (``"builtin"``) or ``[U1..U4]``, float32, inside the action space.
+    ``diagnostics["u_translational"]`` holds the last ``(n_live, 3)`` ``[U1, u_x, u_y]`` command.
+    """
+
+    name = "pid"
 
     def __init__(
         self,
         config: PublicConfig,
+        hierarchy: str = "builtin",
         gains: str | None = None,
         position_gains: PositionGains | None = None,
         attitude_gains: AttitudePIDGains | None = None,
     ) -> None:
         super().__init__(config)
-        name = self.default_gains if gains is None else gains
+        loop = _hierarchy(hierarchy)
+        self.check_env(config, hierarchy=hierarchy)
+        self.hierarchy = hierarchy
+        self.outer_hz = loop["outer_hz"]
+        name = loop["gains"] if gains is None else gains
         if name not in GAIN_SETS:
             raise ValueError(f"unknown gain set {name!r}; valid: {sorted(GAIN_SETS)}")
         self.gain_set = name
         self.position_gains = position_gains or GAIN_SETS[name].position
         self.attitude_gains = attitude_gains or GAIN_SETS[name].attitude
+        lim = config.limits
+        if hierarchy == "builtin":  # the built-in loop caps the tilt too
+            cap = min(self.position_gains.max_tilt_rad, config.attitude_gains.max_tilt_rad)
+            self.position_gains = dataclasses.replace(self.position_gains, max_tilt_rad=cap)
+            self._low, self._high = np.array([lim.u1_n[0], -1.0, -1.0]), np.array([lim.u1_n[1], 1.0, 1.0])
+        else:
+            self._low, self._high = lim.u_low, lim.u_high
         self.layout = ObservationLayout(config.n_quads, config.preview_steps)
         self._slices = self.layout.slices
         self._agent_index = {a: i for i, a in enumerate(config.agents)}
         self.reset()
 
     @classmethod
-    def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
-        """The action mode this controller speaks."""
-        return {"action_mode": cls.action_mode}
+    def resolve_kwargs(cls, hierarchy: str = "builtin", gains: str | None = None, **kwargs: Any) -> dict[str, Any]:
+        """The keywords, checked (``ValueError`` for an unknown hierarchy or gain set) before any episode."""
+        _hierarchy(hierarchy)
+        if gains is not None and gains not in GAIN_SETS:
+            raise ValueError(f"unknown gain set {gains!r}; valid: {sorted(GAIN_SETS)}")
+        return {"hierarchy": hierarchy, **({"gains": gains} if gains is not None else {}), **kwargs}
 
     @classmethod
-    def loops(cls, **kwargs: Any) -> str:
-        """Its loops and rates, one line."""
-        if cls.action_mode == "translational":
-            return "position PID 4 Hz / built-in attitude PD 100 Hz"
-        att = cls.env_overrides(**kwargs).get("control_hz", 4.0)
-        gains = GAIN_SETS[kwargs.get("gains") or cls.default_gains].attitude
-        clamp = f", rate setpoint <= {gains.max_rate_radps:g} rad/s" if gains.max_rate_radps else ""
-        return f"position PID 4 Hz / attitude PID {att:g} Hz{clamp}"
+    def env_overrides(cls, hierarchy: str = "builtin", **kwargs: Any) -> dict[str, Any]:
+        """The action mode of the inner loop, and the control rate it needs."""
+        loop = _hierarchy(hierarchy)
+        out: dict[str, Any] = {"action_mode": loop["action_mode"]}
+        if loop["control_hz"] is not None:
+            out["control_hz"] = loop["control_hz"]
+        return out
 
-    outer_hz: float | None = None
-    """Rate of the position loop; None: every control step."""
+    @classmethod
+    def loops(cls, hierarchy: str = "builtin", gains: str | None = None, **kwargs: Any) -> str:
+        """Its loops and rates, one line."""
+        loop = _hierarchy(hierarchy)
+        if hierarchy == "builtin":
+            return "position PID 4 Hz / built-in attitude PD 100 Hz"
+        att = loop["control_hz"] or 4.0
+        attitude = GAIN_SETS[gains or loop["gains"]].attitude
+        clamp = f", rate setpoint <= {attitude.max_rate_radps:g} rad/s" if attitude.max_rate_radps else ""
+        return f"position PID 4 Hz / attitude PID {att:g} Hz{clamp}"
 
     def reset(self, seed: int | None = None) -> None:
         """Clear the integrators (the PID draws no random numbers)."""
@@ -369,89 +415,27 @@ class _PIDBase(PolicyBase):
         self.diagnostics["u_translational"] = u_trans
         return obs, u_trans, live, idx
 
-    @staticmethod
-    def _pack(live: list[str], actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, np.ndarray]:
-        out = np.clip(np.nan_to_num(actions, nan=0.0), low, high).astype(np.float32)
-        return {a: out[i] for i, a in enumerate(live)}
-
-
-class CascadedPID(_PIDBase):
-    """Position PID -> eq. (1) inverted -> attitude PID at the control rate; outputs ``[U1..U4]``.
-
-    Action mode ``thrust_torque`` (inputs held over each control period). Args: ``config``
-    (``env.public_config``), ``gains`` (a ``GAIN_SETS`` name, default ``"tuned"``), and
-    optional ``position_gains`` / ``attitude_gains`` that replace the set's.
-    ``diagnostics["u_translational"]`` holds the last ``(n_live, 3)`` ``[U1, u_x, u_y]`` command.
-    """
-
-    name = "pid"
-    action_mode = "thrust_torque"
-
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """``{agent: float32 [U1, U2, U3, U4]}`` for every agent in ``observations``."""
+        """``{agent: float32 action}`` for every agent in ``observations``."""
         obs, u_trans, live, idx = self._outer(observations)
         if not live:
             return {}
+        if self.hierarchy == "builtin":
+            return self._pack(live, u_trans)
         state = self._part(obs, "state")
         psi_r = self._part(obs, "attitude_ref")[:, 2]
         phi_c, theta_c = tilt_from_translational(u_trans[:, 1], u_trans[:, 2], psi_r)
         cmd = np.column_stack([phi_c, theta_c, psi_r])
         torques, self.attitude_integral[idx] = attitude_pid(state, cmd, self.attitude_integral[idx],
                                                             self.attitude_gains, self.config)
-        lim = self.config.limits
-        return self._pack(live, np.column_stack([u_trans[:, 0], torques]), lim.u_low, lim.u_high)
+        return self._pack(live, np.column_stack([u_trans[:, 0], torques]))
+
+    def _pack(self, live: list[str], actions: np.ndarray) -> dict[str, np.ndarray]:
+        out = np.clip(np.nan_to_num(actions, nan=0.0), self._low, self._high).astype(np.float32)
+        return {a: out[i] for i, a in enumerate(live)}
 
 
-class TranslationalPID(_PIDBase):
-    """The outer loop alone; outputs ``[U1, u_x, u_y]`` for the env's built-in attitude loop.
-
-    Action mode ``translational``. Same arguments as ``CascadedPID``; default gain set
-    ``"tuned_translational"``. The tilt cap is the smaller of the gains' and the built-in
-    loop's ``config.attitude_gains.max_tilt_rad``.
-    """
-
-    name = "pid_translational"
-    default_gains = "tuned_translational"
-    action_mode = "translational"
-
-    def __init__(self, config: PublicConfig, **kwargs: Any) -> None:
-        super().__init__(config, **kwargs)
-        cap = min(self.position_gains.max_tilt_rad, config.attitude_gains.max_tilt_rad)
-        self.position_gains = dataclasses.replace(self.position_gains, max_tilt_rad=cap)
-        lim = config.limits
-        self._low, self._high = np.array([lim.u1_n[0], -1.0, -1.0]), np.array([lim.u1_n[1], 1.0, 1.0])
-
-    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """``{agent: float32 [U1, u_x, u_y]}`` for every agent in ``observations``."""
-        _, u_trans, live, _ = self._outer(observations)
-        return self._pack(live, u_trans, self._low, self._high)
-
-
-FAST_HZ = 20.0
-"""Attitude-loop rate of ``FastCascadedPID`` / ``RateLimitedPID`` (the rotational DE-MPC's default rate)."""
-
-
-class FastCascadedPID(CascadedPID):
-    """``CascadedPID`` with the position loop at 4 Hz and the attitude PID at ``FAST_HZ`` (20 Hz).
-
-    The counterpart of the "fast" MPC hierarchy (translational DE-MPC at 4 Hz over a 20 Hz
-    rotational DE-MPC): the env runs at 20 Hz (``env_overrides``), the thrust vector is computed
-    every 5th step and held, the attitude PID (gain set ``"fast"``) acts every step.
-    """
-
-    name = "pid_fast"
-    default_gains = "fast"
-    outer_hz = CONTROL_DT_S ** -1
-
-    @classmethod
-    def env_overrides(cls, **kwargs: Any) -> dict[str, Any]:
-        """``thrust_torque`` at the attitude loop's rate."""
-        return {"action_mode": "thrust_torque", "control_hz": FAST_HZ}
-
-
-class RateLimitedPID(FastCascadedPID):
-    """``FastCascadedPID`` that honours Table 2's rate limit: the attitude PD's implied rate setpoint
-    is clamped to ``config.limits.rate_radps`` (1 rad/s; ``AttitudePIDGains.max_rate_radps``)."""
-
-    name = "pid_rate_limited"
-    default_gains = "fast_rate_limited"
+def _hierarchy(name: str) -> dict[str, Any]:
+    if name not in HIERARCHIES:
+        raise ValueError(f"unknown PID hierarchy {name!r}; valid: {sorted(HIERARCHIES)}")
+    return HIERARCHIES[name]

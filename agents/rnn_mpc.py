@@ -1,4 +1,4 @@
-"""RNN-DE-MPC (paper sections 4-5): the hierarchical DE-MPC with the dynamical RNN as its model.
+"""The RNN predictor of RNN-DE-MPC (paper sections 4-5): ``HierarchicalMPC(config, predictor="rnn")``.
 
 ``RNNPredictor`` implements the ``agents.predictors.Predictor`` protocol with one
 ``DynamicalRNN`` per subsystem (eqs. 19-21, trained offline by ``quad-formation
@@ -11,12 +11,15 @@ Online adaptation (eq. 27, Remark 3): after each control step the MPC hands the
 measured transition ``x(k-1), u(k-1) -> x(k)`` of every live agent to ``observe``;
 ``update`` then applies one step of ``agents.rnn.OnlineAdapter`` (W1, W2 of that
 agent's copy) before the DE runs, so the step-``k`` optimization predicts with weights
-that have seen ``x(k)``. ``RNNMPC`` ships with the law off (``ADAPT_DEFAULT``, measured); ``adapt=True`` switches it on.
+that have seen ``x(k)``. The MPC ships with the law off (``ADAPT_DEFAULT``); ``adapt=True`` switches it on.
 ``reset`` returns every copy to the offline weights.
 
-``RNNMPC`` is ``ConventionalMPC`` (same cost eqs. 11-16, DE, hierarchy, feedback
-compensation eq. 10, warm start, fallback) with this predictor; only the model differs.
-``RNNMPC(config)`` loads the shipped weights ``agents/weights/rnn_{translational,
+RNN-DE-MPC is ``agents.mpc.HierarchicalMPC`` (same cost eqs. 11-16, DE, hierarchy, feedback
+compensation eq. 10, warm start, fallback) with this predictor; only the model differs. With a
+rotational MPC faster than the RNN's training period (hierarchy "fast") the rotational RNN, a
+continuous-time model (eq. 19), is integrated over the rotational period instead
+(``RNNPredictor(periods=...)``; midpoint steps no longer than the trained one).
+``predictor="rnn"`` loads the shipped weights ``agents/weights/rnn_{translational,
 rotational}.{safetensors,json}``; ``load_weights`` checks the metadata (format,
 architecture, constants, shapes, SHA-256), and a missing, corrupt or mismatched file
 raises ``FileNotFoundError`` / ``ValueError`` naming the file and the fix.
@@ -27,14 +30,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from quad_formation_env.config import PublicConfig
 
-from .mpc import ConventionalMPC, MPCConfig
-from .predictors import Predictor, check_batch, check_subsystem
+from .predictors import check_batch, check_subsystem
 from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout_np
 from .weights_io import load_weights
 
@@ -217,51 +218,4 @@ class RNNPredictor:
         return self._single(subsystem, int(agent))
 
 
-class RNNMPC(ConventionalMPC):
-    """RNN-DE-MPC: ``ConventionalMPC`` whose predictive model is the (online-adapted) RNN.
-
-    Same hierarchies as ``ConventionalMPC`` (default "builtin": only the translational RNN is used).
-    With a rotational MPC faster than the RNN's training period (hierarchy "fast") the rotational
-    RNN, a continuous-time model (eq. 19), is integrated over the rotational period instead
-    (``RNNPredictor(periods=...)``; midpoint steps no longer than the trained one).
-
-    Args:
-        config: the env's ``public_config``.
-        mpc_config: MPC settings (default ``MPCConfig()``); field overrides as keywords.
-        hierarchy: a ``HIERARCHIES`` name (see ``ConventionalMPC``).
-        predictor: a ready ``Predictor``; default ``RNNPredictor.from_dir(config,
-            weights_dir, adapt, adapt_config)``.
-        weights_dir: folder with ``rnn_*.safetensors/json`` (default: ``agents/weights``).
-        adapt: online adaptation eq. (27) on, or off (the default, ``ADAPT_DEFAULT``).
-        adapt_config: ``AdaptConfig`` of the online law.
-    """
-
-    name = "rnn_mpc"
-
-    def __init__(self, config: PublicConfig, mpc_config: MPCConfig | None = None, predictor: Predictor | None = None,
-                 weights_dir: str | Path | None = None, adapt: bool | None = None,
-                 adapt_config: AdaptConfig | None = None,
-                 hierarchy: str | None = None, **overrides: Any) -> None:
-        settings = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
-        if predictor is None:
-            periods = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
-            predictor = RNNPredictor.from_dir(config, weights_dir, ADAPT_DEFAULT if adapt is None else bool(adapt),
-                                              adapt_config, periods=periods)
-        super().__init__(config, settings, predictor)
-
-
-class HierarchicalRNNMPC(RNNMPC):
-    """``RNNMPC`` over a rotational RNN-DE-MPC at 20 Hz (hierarchy "fast")."""
-
-    name = "rnn_mpc_fast"
-    default_hierarchy = "fast"
-
-
-class PaperRNNMPC(RNNMPC):
-    """``RNNMPC`` as the paper's literal hierarchy: both MPCs at 4 Hz (hierarchy "paper")."""
-
-    name = "rnn_mpc_paper"
-    default_hierarchy = "paper"
-
-
-__all__ = ["RNNPredictor", "RNNMPC", "HierarchicalRNNMPC", "PaperRNNMPC", "load_rnn_weights", "WEIGHTS_DIR"]
+__all__ = ["ADAPT_DEFAULT", "RNNPredictor", "load_rnn_weights", "WEIGHTS_DIR"]

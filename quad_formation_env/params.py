@@ -233,7 +233,7 @@ class AttitudeGains:
     inertia into torques): ``alpha = kp (ref - angle) - kd rate``.
 
     Defaults: natural frequency 10 rad/s, critically damped, for roll and pitch; 7.1 rad/s
-    (damping 1.06) for yaw. Tuned with ``TranslationalPID`` on the paper scenario, seeds 100-102
+    (damping 1.06) for yaw. Tuned with the PID over this loop (preset ``pid``) on the paper scenario, seeds 100-102
     (never the evaluation seeds 0-9): natural frequencies 4-12 rad/s x damping 0.7 / 1 x outer
     gains; IAE falls from 14.7 (the first release's 4 rad/s) to 1.55 at 10 rad/s with 102 of
     3000 rate samples beyond Table 2; 12 rad/s gains < 0.1 IAE for ~25 % more violations, and

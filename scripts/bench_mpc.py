@@ -35,8 +35,8 @@ import numpy as np
 
 STEPS_DEFAULT = 24
 PROBLEMS_DEFAULT = 8
-CONTROLLERS = ("mpc", "mpc_fast", "rnn_mpc", "rnn_mpc_fast")
-"""Registry names timed per 0.25 s (``agents.base.POLICIES``)."""
+CONTROLLERS = ("mpc", "mpc/fast", "rnn_mpc", "rnn_mpc/fast")
+"""Presets timed per 0.25 s (``agents.presets``)."""
 
 
 def add_arguments(parser) -> None:
@@ -78,10 +78,9 @@ def _time_team(policy, observations, seed: int, per_period: int = 1) -> tuple[li
 
 def _time_controller(name: str, periods: int, repeats: int) -> dict:
     """CPU / wall ms per 0.25 s of one controller of the registry (median over periods and repeats)."""
-    import quad_formation_env as qfe
-    from agents.base import make_policy, policy_class
+    from agents.presets import make_env, make_policy, resolve
 
-    env = qfe.parallel_env(scenario="paper", **policy_class(name).env_overrides())
+    env = make_env(name, "paper")
     policy = make_policy(name, env.public_config)
     spp = int(round(env.public_config.control_hz / 4.0))
     _record_flight(env, policy, 2 * spp, seed=0)  # warm-up: compile and load every kernel
@@ -94,7 +93,7 @@ def _time_controller(name: str, periods: int, repeats: int) -> dict:
         cpu += c
     return {"cpu_ms": 1e3 * statistics.median(cpu), "wall_ms": 1e3 * statistics.median(wall),
             "wall_ms_p90": 1e3 * float(np.percentile(wall, 90)), "steps_per_period": spp,
-            "loops": policy_class(name).loops()}
+            "loops": resolve(name).loops()}
 
 
 def _solve_ours(problem, config, rng, init_pop):
@@ -125,18 +124,19 @@ def _solve_scipy(problem, config, rng, init_pop):
 
 def run(args) -> dict:
     import quad_formation_env as qfe
-    from agents.mpc import ConventionalMPC
+    from agents.presets import resolve
 
     steps = getattr(args, "mpc_steps", STEPS_DEFAULT)
     n_prob = getattr(args, "mpc_problems", PROBLEMS_DEFAULT)
     repeats = max(1, int(getattr(args, "repeats", 7)))
     controllers = CONTROLLERS
     if getattr(args, "quick", False):
-        steps, n_prob, repeats, controllers = 4, 2, 1, ("mpc", "mpc_fast")
+        steps, n_prob, repeats, controllers = 4, 2, 1, ("mpc", "mpc/fast")
     timed = {name: _time_controller(name, steps, repeats) for name in controllers}
 
-    env = qfe.parallel_env(scenario="paper", **ConventionalMPC.env_overrides())
-    policy = ConventionalMPC(env.public_config)
+    mpc = resolve("mpc")
+    env = qfe.parallel_env(scenario="paper", **mpc.env_overrides())
+    policy = mpc(env.public_config)
     _record_flight(env, policy, 2, seed=0)  # warm-up
     observations, problems = _record_flight(env, policy, steps, seed=0)
     env.close()

@@ -10,7 +10,7 @@ It reads the JSON files that the runs of ``RUNS`` write (``--run`` runs them fir
 
     quad-formation compare --seeds 0-9 --fig9   -> results/compare/compare.json, compare_hierarchy.json (+ Fig. 9)
     quad-formation compare --policies pid,mpc_paper,rnn_mpc_paper --seeds 0-9 -> results/compare_paper/
-    quad-formation compare --policies pid_rate_limited,mpc_fast_rate_limited --seeds 0-9
+    quad-formation compare --policies pid/fast-rate-limited,mpc/fast-rate-limited --seeds 0-9
                                                 -> results/rate_limits/
     python scripts/sweep_mpc_weights.py         -> results/weight_sweep/weight_sweep.json
     quad-formation sweep                        -> results/sweep/sweep.json        (+ sweep_iae.png)
@@ -38,14 +38,16 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.lab.files import run_stem
 from agents.lab.formatting import fmt, seed_text
-from agents.lab.tables import LABELS, PAPER_TABLE4, hierarchy_table, iae_table, label, mean_std
+from agents.lab.tables import PAPER_TABLE4, hierarchy_table, iae_table, label, mean_std
 from agents.lab.weight_sweep import weight_table
+from agents.presets import file_stem, public_presets
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_SEEDS = "0-9"
-RATE_LIMIT_POLICIES = "pid_rate_limited,mpc_fast_rate_limited"
-PAPER_POLICIES = "pid,mpc_paper,rnn_mpc_paper"
+RATE_LIMIT_POLICIES = "pid/fast-rate-limited,mpc/fast-rate-limited"
+PAPER_POLICIES = "pid/paper,mpc/paper,rnn_mpc/paper"
 RUNS = {
     "compare": ("results/compare", "compare.json", ["compare", "--seeds", EVAL_SEEDS, "--fig9"]),
     "compare_paper": ("results/compare_paper", "compare.json",
@@ -144,7 +146,8 @@ def compare_section(data: dict, t: Target) -> list[str]:
     if img:
         out += [f"### Leader tracking, all controllers (seed {seed}; cf. Fig. 11)", "", img, ""]
     for pol in (p for p in data["policies"] if p in res):
-        shown = [t.figure(f"{pol}_{res[pol]['scenario']}_seed{seed}_{kind}.png", f"compare_{pol}_{kind}.png",
+        stem = run_stem(pol, res[pol]["scenario"])
+        shown = [t.figure(f"{stem}_seed{seed}_{kind}.png", f"compare_{file_stem(pol)}_{kind}.png",
                           f"{label(pol)} {kind}")
                  for kind in FIGURE_KINDS]
         shown = [x for x in shown if x]
@@ -170,7 +173,7 @@ def _load_file(path: Path) -> dict | None:
 
 def paper_section(data: dict, t: Target) -> list[str]:
     out = ["## 2. The paper's literal hierarchy: both MPCs at 4 Hz", "",
-           "The first release's MPC (`mpc_paper`, `rnn_mpc_paper`: rotational DE-MPC at 4 Hz with Table 3's budget, "
+           "The first release's MPC (`mpc/paper`, `rnn_mpc/paper`: rotational DE-MPC at 4 Hz with Table 3's budget, "
            "Table 2 rate penalties, the one-period tilt delay model, no terminal cost) against the PID with its "
            f"4 Hz deadbeat attitude law, seeds {seed_text(data['seeds'])}.", "", hierarchy_table(data), ""]
     return out + [*table4(data), "", f"Episodes took {data['wall_s']:.0f} s in all.", ""]
@@ -179,8 +182,8 @@ def paper_section(data: dict, t: Target) -> list[str]:
 def rate_limit_section(data: dict, t: Target) -> list[str]:
     return ["## 3. Rate-limit handling", "",
             "Eqs. (12b)/(15) constrain the rotational outputs (angles) only (`rate_limits=\"angles\"`, the default); "
-            "`mpc_fast_rate_limited` also S-penalizes predicted Euler rates beyond Table 2's 1 rad/s "
-            "(`rate_limits=\"table2\"`); `pid_rate_limited` clamps its attitude PD's rate setpoint to 1 rad/s. "
+            "`mpc/fast-rate-limited` also S-penalizes predicted Euler rates beyond Table 2's 1 rad/s "
+            "(`rate_limits=\"table2\"`); `pid/fast-rate-limited` clamps its attitude PD's rate setpoint to 1 rad/s. "
             f"All over a 20 Hz rotational loop, seeds {seed_text(data['seeds'])}; the angles-only MPC and the "
             "unclamped PID are in table 1b (same seeds).", "", hierarchy_table(data), "",
             f"Episodes took {data['wall_s']:.0f} s in all.", ""]
@@ -202,14 +205,14 @@ def weight_section(data: dict, t: Target) -> list[str]:
 
 def table4(data: dict) -> list[str]:
     """The paper's Table 4 next to our IAE for the same two controllers (the literal 4 Hz hierarchy
-    ``mpc_paper`` / ``rnn_mpc_paper`` where the run has it, else ``mpc`` / ``rnn_mpc``)."""
+    ``mpc/paper`` / ``rnn_mpc/paper`` where the run has it, else ``mpc`` / ``rnn_mpc``)."""
     res = data["results"][data["cases"][0]["label"]]
     rows = ["### The paper's Table 4 next to ours", "", "| controller | paper IAE | our IAE (mean ± std) |",
             "|---|---|---|"]
     ours = {}
-    literal = any(p in res for p in ("mpc_paper", "rnn_mpc_paper"))
+    literal = any(p in res for p in ("mpc/paper", "rnn_mpc/paper"))
     for pol, paper in PAPER_TABLE4.items():
-        key = f"{pol}_paper" if literal else pol
+        key = f"{pol}/paper" if literal else pol
         if key in res:
             ours[pol] = float(res[key]["summary"]["iae"]["mean"])
             rows.append(f"| {label(key)} | {paper} | {mean_std(res[key], 'iae')} |")
@@ -220,7 +223,7 @@ def table4(data: dict) -> list[str]:
     rows.append("")
     if len(ours) == 2:
         ratio = ours["mpc"] / ours["rnn_mpc"]
-        keys = ("mpc_paper", "rnn_mpc_paper") if literal else ("mpc", "rnn_mpc")
+        keys = ("mpc/paper", "rnn_mpc/paper") if literal else ("mpc", "rnn_mpc")
         by_seed = [{e["seed"]: float(e["metrics"]["iae"]) for e in res[p]["episodes"]} for p in keys]
         diff = np.array([by_seed[0][k] - by_seed[1][k] for k in by_seed[0] if k in by_seed[1]])
         verdict = ("RNN-DE-MPC has the lower IAE, as in the paper" if ratio > 1 else
@@ -238,14 +241,15 @@ def table4(data: dict) -> list[str]:
                         f"{fmt(diff.mean())} ± {fmt(half)} (95 % confidence interval, Student t): "
                         + ("the difference is significant at this number of seeds." if abs(diff.mean()) > half
                            else "not significant at this number of seeds (more with `--seeds`)."))
-    if "pid" in res and ours:
-        pid = float(res["pid"]["summary"]["iae"]["mean"])
-        name = {p: label(f"{p}_paper" if literal else p) for p in ours}
+    pid_key = "pid/paper" if literal else "pid"
+    if pid_key in res and ours:
+        pid = float(res[pid_key]["summary"]["iae"]["mean"])
+        name = {p: label(f"{p}/paper" if literal else p) for p in ours}
         worse = [name[p] for p, v in ours.items() if v >= pid]
         better = [name[p] for p, v in ours.items() if v < pid]
         parts = [f"lower than {' and '.join(worse)}"] if worse else []
         parts += [f"higher than {' and '.join(better)}"] if better else []
-        rows += ["", f"The PID reference has IAE {mean_std(res['pid'], 'iae')}: {'; '.join(parts)}."]
+        rows += ["", f"The PID reference has IAE {mean_std(res[pid_key], 'iae')}: {'; '.join(parts)}."]
     return rows
 
 
@@ -329,7 +333,7 @@ def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# Results", "",
              f"*Generated by `scripts/make_results.py` on {now} from the saved runs; do not edit by hand.*", "",
-             "Controllers: " + ", ".join(f"`{k}` = {v}" for k, v in LABELS.items() if k != "pid_translational")
+             "Controllers: " + ", ".join(f"`{p.name}` = {p.label}" for p in public_presets())
              + ". Metrics: DESIGN section 8 (`quad_formation_env/metrics.py`).", ""]
     sections = {"compare": compare_section, "compare_paper": paper_section, "rate_limits": rate_limit_section,
                 "weight_sweep": weight_section, "sweep": sweep_section, "generalize": generalize_section}

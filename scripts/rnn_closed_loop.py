@@ -24,16 +24,18 @@ import numpy as np
 from agents.cli.options import parse_seeds
 from agents.lab.compare import effects_overrides
 from agents.lab.evaluation import evaluate
+from agents.presets import resolve
 from agents.rnn import AdaptConfig
-from agents.rnn_mpc import RNNMPC
 
 
 def rnn_factory(adapt: bool, weights_dir: Path | None = None, name: str = "rnn_mpc"):
     """A policy factory for ``evaluate``: RNN-DE-MPC with the given weights and online-law switch."""
-    def make(config, **kw):
-        return RNNMPC(config, weights_dir=weights_dir, adapt=adapt, adapt_config=AdaptConfig(), **kw)
+    rnn_mpc = resolve("rnn_mpc")
 
-    make.env_overrides, make.name = RNNMPC.env_overrides, name
+    def make(config, **kw):
+        return rnn_mpc(config, weights_dir=weights_dir, adapt=adapt, adapt_config=AdaptConfig(), **kw)
+
+    make.env_overrides, make.name = rnn_mpc.env_overrides, name
     return make
 
 

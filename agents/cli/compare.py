@@ -65,15 +65,18 @@ from .options import (
 
 
 def _policy_list(text: str) -> list[str]:
-    """Registry names, or the harness-only reference rows (``agents.lab.episodes.HARNESS_POLICIES``)."""
-    from agents.base import POLICIES
-    from agents.lab.episodes import HARNESS_POLICIES
+    """Comma-separated policy specs (``agents.presets.resolve``: presets, the harness-only reference rows,
+    ``module:attr``, entry points, ``sb3:PATH.zip``); one that names nothing is an error."""
+    from agents.presets import PolicySpecError, resolve
 
-    valid = {*POLICIES, *HARNESS_POLICIES}
     names = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [n for n in names if n not in valid]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown policy {bad or text!r}; valid: {', '.join(sorted(valid))}")
+    if not names:
+        raise argparse.ArgumentTypeError(f"no policy in {text!r}")
+    for name in names:
+        try:
+            resolve(name)
+        except PolicySpecError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
     return names
 
 
@@ -179,7 +182,7 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
 def _finish(study: Study, args: argparse.Namespace, table: str, figures: Callable[[dict], list[Path]],
             t0: float) -> int:
     """Print the table, draw the figures, write ``<kind>.json`` and ``<kind>_table.md``; exit code."""
-    from agents.lab.episodes import atomic_write
+    from agents.lab.files import atomic_write
 
     print(table, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -43,18 +43,18 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     from agents.lab import plots
-    from agents.lab.episodes import atomic_write
     from agents.lab.evaluation import evaluate
+    from agents.lab.files import atomic_write, run_stem
 
-    overrides, kwargs, _ = checked_setup(args)
+    overrides, kwargs, condition = checked_setup(args)
     if args.plot_seed is not None and args.plot_seed not in args.seeds:
         raise UsageError(f"--plot-seed {args.plot_seed} is not among --seeds {args.seeds}")
     with executor_from_args(args) as executor:
-        result = evaluate(args.policy, args.scenario, args.seeds, overrides, record=True, progress=not args.quiet,
-                          policy_kwargs=kwargs, out_dir=args.out, executor=executor, resume=args.resume, log=print)
+        result = evaluate(condition.policy, args.scenario, args.seeds, overrides, record=True,
+                          progress=not args.quiet, out_dir=args.out, executor=executor, resume=args.resume, log=print)
     table = result.table()
     print(table)
-    stem = f"{args.policy}_{args.scenario}"
+    stem = run_stem(result.policy, args.scenario)
     atomic_write(args.out / f"{stem}_table.txt", lambda p: p.write_text(table + "\n"))
     seed = args.seeds[0] if args.plot_seed is None else args.plot_seed
     if not args.no_plots and seed in result.seeds:
@@ -167,16 +167,17 @@ def _add_render(p: argparse.ArgumentParser) -> None:
 
 def _run_render(args: argparse.Namespace) -> int:
     from agents.lab import plots
-    from agents.lab.evaluation import progress_bar, resolve_policy, run_episode
+    from agents.lab.evaluation import run_episode
+    from agents.lab.progress import progress_bar
     from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
     if args.out.suffix.lower() not in (".gif", ".mp4"):
         raise UsageError(f"--out must end in .gif or .mp4, got {args.out.name!r}")
     plots.check_animation_path(args.out)  # MP4 without ffmpeg fails here, before the episode
-    _, kwargs, config = checked_setup(args)
-    name, factory, _ = resolve_policy(args.policy)
+    _, _, condition = checked_setup(args)
+    config, name = condition.config, condition.policy.name
     env = QuadFormationParallelEnv(config=config, render_mode="rgb_array")
-    policy = factory(env.public_config, **kwargs)
+    policy = condition.policy.build(env.public_config, plant=config)
     frames: list = []
     bar = progress_bar(config.n_steps + 1, not args.quiet, "frames", unit="step")
     count = [0]
@@ -197,9 +198,15 @@ def _run_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_stem(args: argparse.Namespace) -> str:
+    from agents.lab.files import run_stem
+
+    return run_stem(args.policy, args.scenario)
+
+
 COMMANDS = (
     Subcommand("evaluate", "run a policy on a scenario over seeds: metrics table, figures and files",
-               _add_evaluate, _run_evaluate, output="dir", stem=lambda a: f"{a.policy}_{a.scenario}"),
+               _add_evaluate, _run_evaluate, output="dir", stem=_run_stem),
     Subcommand("generate-data", "fly the PID on random step references and write the RNN training data",
                _add_generate_data, _run_generate_data, output="file", suffixes=(".npz",)),
     Subcommand("render", "fly one episode and write it as a GIF or MP4 animation", _add_render, _run_render,

@@ -141,11 +141,13 @@ def key_value(text: str) -> tuple[str, Any]:
 
 
 def add_policy_options(p: argparse.ArgumentParser, default: str = "pid") -> None:
-    """``--policy`` (a registry name) and ``--policy-arg KEY=VALUE``."""
-    from agents.base import POLICIES
+    """``--policy`` (a policy spec) and ``--policy-arg KEY=VALUE``."""
+    from agents.presets import public_presets
 
-    p.add_argument("--policy", default=default, metavar="NAME",
-                   help=f"policy to run, one of: {', '.join(sorted(POLICIES))} (default: {default})")
+    p.add_argument("--policy", default=default, metavar="SPEC",
+                   help=f"policy to run: a preset ({', '.join(x.name for x in public_presets())}; see "
+                        f"'quad-formation policies'), package.module:attr, an installed entry point or "
+                        f"sb3:PATH.zip (default: {default})")
     p.add_argument("--policy-arg", action="append", type=key_value, default=[], metavar="KEY=VALUE",
                    help="keyword argument of the policy constructor, repeatable; VALUE is read as JSON when it "
                         "parses (e.g. --policy-arg gains=tuned)")
@@ -208,17 +210,18 @@ def scenario_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def policy_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    """Constructor keywords from ``--policy-arg``; checks the policy name and that it loads."""
-    from agents.base import POLICIES, policy_class
+    """Constructor keywords from ``--policy-arg``; checks the policy spec and the keyword names."""
+    from agents.presets import PolicySpecError, resolve
 
-    if args.policy not in POLICIES:
-        raise UsageError(f"unknown policy {args.policy!r}; valid: {', '.join(sorted(POLICIES))}")
     try:
-        cls = policy_class(args.policy)
+        spec = resolve(args.policy)
+        factory = spec.factory()
+    except (PolicySpecError, ValueError) as e:
+        raise UsageError(str(e)) from None
     except (ImportError, AttributeError) as e:
-        raise LoadError(f"policy {args.policy!r} ({POLICIES[args.policy]}) cannot be loaded: {e}") from e
+        raise LoadError(f"policy {args.policy!r} ({spec.target}) cannot be loaded: {e}") from e
     kwargs = dict(args.policy_arg)
-    valid = policy_arg_names(cls)
+    valid = policy_arg_names(factory) if isinstance(factory, type) else None
     unknown = [] if valid is None else sorted(set(kwargs) - set(valid))
     if unknown:
         raise UsageError(f"policy {args.policy!r} takes no --policy-arg {', '.join(unknown)}; "
@@ -246,16 +249,15 @@ def policy_arg_names(cls: type) -> list[str] | None:
 
 
 def checked_setup(args: argparse.Namespace):
-    """``(overrides, policy kwargs, env config)`` for the policy and scenario options, with every
-    configuration problem (unknown names or fields, invalid values, conflicts with the policy's
-    needs, bad constructor arguments) raised as ``UsageError`` before anything runs."""
-    from agents.lab.evaluation import build_config, resolve_policy
+    """``(overrides, policy kwargs, Condition)`` for the policy and scenario options, resolved once
+    (``agents.lab.episodes.resolve_condition``), with every configuration problem (unknown names or
+    fields, invalid values, conflicts with the policy's needs, bad constructor arguments) raised as
+    ``UsageError`` before anything runs."""
+    from agents.lab.episodes import resolve_condition
 
     overrides, kwargs = scenario_overrides(args), policy_kwargs(args)
-    _, factory, env_overrides = resolve_policy(args.policy)
     try:
-        config = build_config(args.scenario, overrides, dict(env_overrides(**kwargs)))
-        factory(config.public(), **kwargs)
+        condition = resolve_condition(args.policy, args.scenario, overrides, kwargs)
     except (ValueError, TypeError) as e:
         raise UsageError(str(e)) from e
-    return overrides, kwargs, config
+    return overrides, kwargs, condition

@@ -52,15 +52,16 @@ from pathlib import Path
 from typing import Any
 
 from . import plots
+from .files import run_stem
 from .provenance import environment_info
 from .tables import label
 
-DEFAULT_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "ppo")
-"""Policies of ``compare`` and ``generalize`` by default (registry names, ``agents.base.POLICIES``)."""
-SWEEP_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "rnn_mpc_identified", "oracle_mpc")
+DEFAULT_POLICIES = ("pid", "mpc", "rnn_mpc", "ppo")
+"""Policies of ``compare`` and ``generalize`` by default (presets, ``agents.presets``)."""
+SWEEP_POLICIES = ("pid", "mpc", "rnn_mpc", "rnn_mpc/identified", "mpc/oracle")
 """Policies of the mismatch sweep (PID as a model-free reference, over the same built-in inner loop;
-``rnn_mpc`` with the shipped weights, identified at k = 1; ``rnn_mpc_identified``, the same recipe
-run on each k's plant, ``agents.lab.identified``; ``oracle_mpc``, the harness-only MPC with the true
+``rnn_mpc`` with the shipped weights, identified at k = 1; ``rnn_mpc/identified``, the same recipe
+run on each k's plant, ``agents.lab.identified``; ``mpc/oracle``, the harness-only MPC with the true
 plant model, bounds what a learned model can gain: ``agents.lab.oracle``)."""
 DEFAULT_SEEDS = (0, 1, 2)
 """Seeds of the sweep and the generalization run by default."""
@@ -68,10 +69,11 @@ COMPARE_SEEDS = (0, 1)
 """Seeds of ``compare`` by default: 2 keep it within 3 minutes here (module docstring)."""
 DEFAULT_SCALES = (0.0, 0.5, 1.0, 1.5, 2.0)
 """Plant-effects scale factors of the sweep (1 = the paper preset)."""
-INNER_LOOP_POLICIES = ("pid_translational", "mpc", "rnn_mpc", "ppo")
+INNER_LOOP_POLICIES = ("pid", "mpc", "rnn_mpc", "ppo")
 """``compare``'s first table: every controller over the same inner loop, the env's built-in attitude
 loop at the physics rate (inner loop (a)); the PID is the reference of the paired ratios."""
-HIERARCHY_POLICIES = {"fast": ("pid_fast", "mpc_fast", "rnn_mpc_fast"), "paper": ("pid", "mpc_paper", "rnn_mpc_paper")}
+HIERARCHY_POLICIES = {"fast": ("pid/fast", "mpc/fast", "rnn_mpc/fast"),
+                      "paper": ("pid/paper", "mpc/paper", "rnn_mpc/paper")}
 """``compare``'s second table per ``--hierarchy``: the full hierarchy (b) against a cascaded PID whose
 attitude loop runs at the same rate ("fast": 20 Hz; "paper": the literal 4 Hz hierarchy)."""
 @dataclass(frozen=True)
@@ -112,7 +114,7 @@ class Study:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: settings, per-condition summaries (no arrays), skips, versions and machine."""
-        from .evaluation import jsonable
+        from .files import jsonable
 
         return {
             "kind": self.kind, "policies": self.policies, "seeds": self.seeds, "settings": jsonable(self.settings),
@@ -125,7 +127,7 @@ class Study:
 
     def save(self, path: str | Path) -> Path:
         """Write ``to_dict()`` as JSON to ``path`` (atomic)."""
-        from .episodes import atomic_write
+        from .files import atomic_write
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -137,17 +139,15 @@ class Study:
 # ---------------------------------------------------------------- running
 
 
-def probe(policy: str, scenario: str, overrides: dict[str, Any]) -> str | None:
-    """``None`` if ``policy`` can be built for the scenario, else why not (one line)."""
-    from .episodes import build_config, build_policy, resolve_policy
+def probe(policy: str, scenario: str, overrides: dict[str, Any], record: bool = False):
+    """``(first EpisodeTask, None)`` of ``policy`` on the scenario (seed 0, its condition resolved), or
+    ``(None, why not)`` in one line: an unknown name, a module that does not import, a bad setting."""
+    from .episodes import EpisodeTask
 
     try:
-        _, factory, env_overrides = resolve_policy(policy)
-        config = build_config(scenario, overrides, dict(env_overrides()))
-        build_policy(factory, config, {})
-    except Exception as e:  # noqa: BLE001 -- any failure to build (missing module, weights, size) means skip
-        return _reason(e)
-    return None
+        return EpisodeTask(policy, scenario, 0, dict(overrides), {}, record), None
+    except Exception as e:  # noqa: BLE001 -- any failure to resolve (missing module, bad value) means skip
+        return None, _reason(e)
 
 
 def _reason(e: BaseException) -> str:
@@ -179,15 +179,10 @@ def run_studies(plans: Sequence[tuple[str, Sequence[Case], Sequence[str], dict[s
     """``run_study`` of several ``(kind, cases, policies, settings)`` plans on the same seeds, as one
     task list (one progress bar, no worker idle between the studies). Every study's ``wall_s`` is
     the wall time of the whole run."""
-    from quad_formation_env.config import make_config
-
-    from .episodes import EpisodeStore, EpisodeTask, Failure, run_episodes, warm_up
-    from .evaluation import EvaluationResult, aggregate, resolve_policy
+    from .episodes import EpisodeStore, Failure, run_episodes, warm_up
+    from .evaluation import EvaluationResult, aggregate
 
     t0 = time.perf_counter()
-    if hasattr(executor, "warm"):  # workers load their kernels and weights while this process probes
-        executor.warm(warm_up, [EpisodeTask(pol, case.scenario, 0, dict(case.overrides), {}, False, None)
-                                for _, cases, policies, _ in plans for case in cases for pol in policies])
     studies, jobs = [], []
     for kind, cases, policies, settings in plans:
         study = Study(kind, list(cases), list(policies), [int(s) for s in seeds], settings=dict(settings or {}),
@@ -198,26 +193,27 @@ def run_studies(plans: Sequence[tuple[str, Sequence[Case], Sequence[str], dict[s
         for case in cases:
             study.results[case.label], study.skipped[case.label] = {}, {}
             for pol in policies:
-                reason = probe(pol, case.scenario, case.overrides)
+                task, reason = probe(pol, case.scenario, case.overrides, record)
                 if reason is None:
-                    jobs.append((study, case, pol))
+                    jobs.append((study, case, pol, task))
                 else:
                     _skip(study, case, pol, reason, log)
-    hz = [make_config(c.scenario, **c.overrides).control_hz for _, c, _ in jobs]  # each job's metric grid
-    tasks = [EpisodeTask(pol, case.scenario, seed, dict(case.overrides), {}, record, f)
-             for seed in seeds for (_, case, pol), f in zip(jobs, hz, strict=True)]
+    if hasattr(executor, "warm"):  # workers load their kernels and weights while this process goes on
+        executor.warm(warm_up, [task for *_, task in jobs])
+    tasks = [task.with_seed(seed) for seed in seeds for *_, task in jobs]
     store = EpisodeStore(store_dir) if store_dir is not None else None
     desc = "+".join(s.kind for s in studies)
     outcomes = run_episodes(tasks, executor, store, resume=resume, progress=progress, desc=desc, log=log)
     n = len(jobs)
-    for j, ((study, case, pol), f) in enumerate(zip(jobs, hz, strict=True)):
+    for j, (study, case, pol, task) in enumerate(jobs):
         mine = outcomes[j::n]  # this job's episodes, in seed order
         failed = [o for o in mine if isinstance(o, Failure)]
         if failed:
             _skip(study, case, pol, f"run failed: seed {failed[0].seed}: {failed[0].reason}", log)
             continue
-        res = EvaluationResult(pol, case.scenario, list(study.seeds), dict(case.overrides),
-                               dict(resolve_policy(pol)[2]()), f, list(mine))
+        c = task.condition
+        res = EvaluationResult(pol, case.scenario, list(study.seeds), dict(case.overrides), dict(c.needs),
+                               c.grid_hz, list(mine))
         res.summary = aggregate([e.metrics for e in mine])
         res.wall_s = float(sum(e.wall_s for e in mine))
         study.results[case.label][pol] = res
@@ -243,13 +239,13 @@ def effects_overrides(scale: float | None) -> dict[str, Any]:
 
 
 def loop_texts(policies: Sequence[str]) -> dict[str, str]:
-    """``{policy: "its loops and rates"}`` (``PolicyBase.loops``; empty for a policy that cannot say)."""
-    from agents.base import policy_class
+    """``{policy: "its loops and rates"}`` (``PolicySpec.loops``; empty for a policy that cannot say)."""
+    from agents.presets import resolve
 
     out = {}
     for p in policies:
         try:
-            out[p] = policy_class(p).loops()
+            out[p] = resolve(p).loops()
         except Exception:  # noqa: BLE001 -- a policy that cannot be loaded is reported when it is skipped
             out[p] = ""
     return out
@@ -377,7 +373,7 @@ def compare_figures(study: Study, out_dir: str | Path, dpi: int = 100) -> list[P
         if rec is None:
             continue
         records[label(pol)] = rec
-        paths += plots.save_figures(rec, out, prefix=f"{pol}_{res.scenario}_seed{seed}_", dpi=dpi)
+        paths += plots.save_figures(rec, out, prefix=f"{run_stem(pol, res.scenario)}_seed{seed}_", dpi=dpi)
     if records:  # the evaluate command's scheme: <policy>_<scenario>_seed<k>_<figure>; "compare" for all policies
         name = f"compare_{study.cases[0].scenario}_seed{seed}_overlay.png"
         paths.append(plots.save_overlay(records, out / name, dpi=dpi))

@@ -85,8 +85,10 @@ from quad_formation_env.params import Disturbance
 from quad_formation_env.rewards import violation_count
 from quad_formation_env.state import ATTITUDE, ROTATIONAL, TRANSLATIONAL, U1
 
-from .evaluation import jsonable, progress_bar, run_episode
+from .episodes import run_episode
 from .excitation import DitheredPID
+from .files import jsonable
+from .progress import progress_bar
 
 Vec3 = tuple[float, float, float]
 SPLITS = ("train", "val", "test")
@@ -249,7 +251,7 @@ def _episode_config(cfg: DataConfig, steps: RandomSteps, psi_ref: float, start_m
                                 rotational_radps=base.rotational_radps * noise_scale)
     return make_config("tracking", **{
         **cfg.env_overrides, "formation": formation, "trajectory": steps, "duration_s": cfg.episode_s,
-        "psi_ref_rad": psi_ref, "disturbance": noise, **CascadedPID.env_overrides(),
+        "psi_ref_rad": psi_ref, "disturbance": noise, **CascadedPID.env_overrides(hierarchy="paper"),
     })
 
 
@@ -330,8 +332,8 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
     gets one line about them, and one about those made by other code (flown again). A signal
     never cuts an episode's writing (``interrupts.run_tasks``; ``interrupts.KEPT`` counts them)."""
     from . import interrupts
-    from .episodes import atomic_write
     from .executors import SerialExecutor
+    from .files import atomic_write
     from .provenance import code_fingerprint
 
     cfg = config or DataConfig()

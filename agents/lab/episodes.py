@@ -1,8 +1,9 @@
 """Episodes as independent tasks: run them through an executor, write each one as it finishes, resume.
 
-An ``EpisodeTask`` is everything that determines one episode: the policy (a registry name
-or a class, so that it pickles to worker processes and Ray), its constructor keywords, the
-scenario, the ``make_config`` overrides and the seed. ``fly(task)`` builds a fresh env and
+An ``EpisodeTask`` is everything that determines one episode: the policy (a policy spec,
+``agents.presets``, so that it pickles to worker processes and Ray), its constructor keywords,
+the scenario, the ``make_config`` overrides and the seed, with the ``Condition`` they resolve to
+(policy spec, ``EnvConfig``, scoring grid), resolved once in the caller. ``fly(task)`` builds a fresh env and
 a fresh policy for it and flies ``evaluation.run_episode``, so an episode's result depends
 on nothing else: not on the episodes before it in the same process, not on the executor,
 not on the number of workers (``tests/integration/test_executors.py`` holds serial, process
@@ -29,39 +30,33 @@ task, in task order, with one progress bar over all of them. With an ``EpisodeSt
 A task whose worker died twice, or that raised, is a ``Failure`` (seed and one-line reason);
 the others go on, and the caller reports it.
 
-One episode itself (``run_episode``, ``EpisodeResult``, ``build_config``, ``resolve_policy``)
-and the small helpers it writes with (``jsonable``, ``progress_bar``) live here too, below
-``agents.lab.evaluation``, which uses and re-exports them (no import cycle).
+One episode itself (``run_episode``, ``EpisodeResult``) lives here too, below
+``agents.lab.evaluation``, which uses it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib
 import json
-import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from agents.base import POLICIES, Policy, policy_class
-from quad_formation_env.config import SCENARIOS, PublicConfig, make_config
+from agents.base import Policy
+from agents.presets import PolicySpec, config_with_needs, resolve
+from quad_formation_env.config import SCENARIOS, EnvConfig
 from quad_formation_env.metrics import EpisodeRecord, EpisodeRecorder, compute_metrics
 from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
 from . import interrupts
 from .executors import Executor, SerialExecutor
+from .files import atomic_write, jsonable, safe_name
+from .progress import progress_bar
 from .provenance import code_fingerprint
 
-PolicySpec = str | type | Callable[[PublicConfig], Policy]
-"""A registry name (``agents.base.POLICIES``), a policy class, or a factory ``config -> Policy``
-(a factory may carry an ``env_overrides`` attribute like a class)."""
 
 @dataclass
 class EpisodeResult:
@@ -75,49 +70,6 @@ class EpisodeResult:
     wall_s: float = 0.0
     """Wall time of the episode's flight (reset to the last step) [s]; measured, so not part of the
     bit-identical results."""
-
-
-HARNESS_POLICIES = {"oracle_mpc": "agents.lab.oracle:OracleMPC",
-                    "rnn_mpc_identified": "agents.lab.identified:IdentifiedRNNMPC"}
-"""Reference rows only the harness builds (they receive the plant), as ``"module:Class"`` entry points
-imported on first use (as Gymnasium registers envs): ``agents.lab.identified`` flies episodes itself,
-so importing it here would close a cycle."""
-
-
-def resolve_policy(policy: PolicySpec) -> tuple[str, Callable[..., Policy], Callable[..., dict]]:
-    """``(display name, factory(config, **kw), env_overrides(**kw))`` for a policy spec."""
-    if isinstance(policy, str) and policy in HARNESS_POLICIES:
-        module, _, attr = HARNESS_POLICIES[policy].partition(":")
-        cls = getattr(importlib.import_module(module), attr)
-        return policy, cls, cls.env_overrides
-    if isinstance(policy, str):
-        cls = policy_class(policy)  # ValueError listing the valid names
-        return policy, cls, cls.env_overrides
-    if callable(policy):
-        name = getattr(policy, "name", None) or getattr(policy, "__name__", type(policy).__name__)
-        overrides = getattr(policy, "env_overrides", None) or (lambda **_: {})
-        return str(name), policy, overrides
-    raise ValueError(f"policy must be a name from {sorted(POLICIES)}, a policy class or a factory, got {policy!r}")
-
-
-def build_policy(factory: Callable[..., Policy], config, kwargs: dict[str, Any]) -> Policy:
-    """``factory(config.public(), **kwargs)``; a harness-only reference (``harness_plant``, e.g. the oracle
-    MPC) also gets the full ``EnvConfig`` as ``plant``: no shipped policy ever sees the plant effects."""
-    if getattr(factory, "harness_plant", False):
-        kwargs = {**kwargs, "plant": config}
-    return factory(config.public(), **kwargs)
-
-
-def build_config(scenario: str, overrides: dict[str, Any] | None, policy_overrides: dict[str, Any]):
-    """``make_config(scenario, **overrides, **policy_overrides)``; conflicting values raise ``ValueError``."""
-    if scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; valid: {sorted(SCENARIOS)}")
-    overrides = dict(overrides or {})
-    clash = {k for k in set(overrides) & set(policy_overrides) if overrides[k] != policy_overrides[k]}
-    if clash:
-        raise ValueError(f"overrides {sorted(clash)} conflict with what the policy needs: "
-                         f"{ {k: policy_overrides[k] for k in sorted(clash)} }")
-    return make_config(scenario, **{**overrides, **policy_overrides})
 
 
 def run_episode(env: QuadFormationParallelEnv, policy: Policy, seed: int, record: bool = True,
@@ -153,42 +105,6 @@ def run_episode(env: QuadFormationParallelEnv, policy: Policy, seed: int, record
                          time.perf_counter() - t_start)
 
 
-def jsonable(x: Any) -> Any:
-    """``x`` with dataclasses, arrays, numpy scalars and non-finite floats turned into JSON values."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {"type": type(x).__name__, **jsonable(dataclasses.asdict(x))}
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    return repr(x)
-
-
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def progress_bar(total: int, enabled: bool, desc: str, unit: str = "seed"):
-    """A tqdm bar (imported lazily) or a do-nothing stand-in."""
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit=unit)
-
-
 STORE_FORMAT = "quad-formation-episode/2"
 
 
@@ -199,10 +115,43 @@ def is_timing(metric: str) -> bool:
 
 
 @dataclass(frozen=True)
+class Condition:
+    """What the tasks of one condition share, resolved once at the entry: the policy spec with its
+    resolved keywords, the env's ``EnvConfig`` (scenario, overrides and what the policy needs) and the
+    scoring grid [Hz] (the scenario's control rate with the overrides, whatever the policy's rate)."""
+
+    policy: PolicySpec
+    config: EnvConfig
+    grid_hz: float
+    needs: dict[str, Any] = field(default_factory=dict)
+    """What the policy asked of the env (``PolicySpec.env_overrides``)."""
+
+
+def resolve_condition(policy: Any, scenario: str, overrides: dict[str, Any] | None = None,
+                      policy_kwargs: dict[str, Any] | None = None, grid_hz: float | None = None) -> Condition:
+    """The ``Condition`` of a policy spec (``agents.presets.resolve``) on ``scenario`` with ``overrides``;
+    ``ValueError`` for unknown names, bad values or overrides that contradict the policy."""
+    spec = resolve(policy, **dict(policy_kwargs or {})).resolved()
+    overrides = dict(overrides or {})
+    needs = spec.env_overrides()
+    config = config_with_needs(scenario, overrides, needs)
+    if grid_hz is None:
+        grid_hz = float(overrides.get("control_hz", SCENARIOS[scenario].get("control_hz", _DEFAULT_HZ)))
+    return Condition(spec, config, float(grid_hz), needs)
+
+
+_DEFAULT_HZ = next(f.default for f in dataclasses.fields(EnvConfig) if f.name == "control_hz")
+
+
+@dataclass(frozen=True)
 class EpisodeTask:
-    """One episode to fly: ``policy`` (registry name or class), its ``policy_kwargs``, the
-    ``scenario`` with ``overrides`` (``make_config`` fields), the env / policy ``seed``, and
-    whether to keep the ``EpisodeRecord`` (``record``)."""
+    """One episode to fly: ``policy`` (a policy spec: preset name, ``module:attr``, ``sb3:PATH.zip``,
+    a ``PolicySpec`` or a policy class), its ``policy_kwargs``, the ``scenario`` with ``overrides``
+    (``make_config`` fields), the env / policy ``seed``, whether to keep the ``EpisodeRecord``
+    (``record``) and the scoring grid (``None``: the scenario's control rate with ``overrides``).
+
+    The task resolves its ``Condition`` once when built; ``with_seed`` shares it, and it travels
+    to workers with the task, so nothing downstream resolves or validates again."""
 
     policy: Any
     scenario: str
@@ -211,21 +160,23 @@ class EpisodeTask:
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     record: bool = True
     grid_hz: float | None = None
-    """Scoring grid [Hz] (``None``: the scenario's control rate with ``overrides``)."""
+    condition: Condition | None = field(default=None, compare=False, repr=False)
 
-    def policy_id(self) -> str:
-        p = self.policy
-        if isinstance(p, str):
-            return p
-        if isinstance(p, type):
-            return f"{p.__module__}:{p.__qualname__}"
-        raise ValueError(f"an EpisodeTask needs a registry name or a policy class (picklable), got {p!r}")
+    def __post_init__(self) -> None:
+        if self.condition is None:
+            object.__setattr__(self, "condition", resolve_condition(self.policy, self.scenario, self.overrides,
+                                                                    self.policy_kwargs, self.grid_hz))
+
+    def with_seed(self, seed: int) -> EpisodeTask:
+        """The same condition with another seed (resolved once for both)."""
+        return dataclasses.replace(self, seed=int(seed), condition=self.condition)
 
     def settings(self) -> dict[str, Any]:
         """JSON-ready: everything the task says about the episode (see the module docstring); the code that
         flies it is ``provenance.code_fingerprint``."""
-        return jsonable({"policy": self.policy_id(), "policy_kwargs": self.policy_kwargs, "scenario": self.scenario,
-                         "overrides": self.overrides, "seed": int(self.seed), "grid_hz": self.grid_hz})
+        c = self.condition
+        return jsonable({"policy": c.policy.id, "policy_kwargs": dict(c.policy.kwargs), "scenario": self.scenario,
+                         "overrides": self.overrides, "seed": int(self.seed), "grid_hz": c.grid_hz})
 
     def key(self) -> str:
         """12 hex digits of the SHA-256 of the settings without the seed (one per condition)."""
@@ -233,8 +184,8 @@ class EpisodeTask:
         return hashlib.sha256(json.dumps(s, sort_keys=True).encode()).hexdigest()[:12]
 
     def stem(self) -> str:
-        name = self.policy if isinstance(self.policy, str) else getattr(self.policy, "name", self.policy.__name__)
-        return f"{safe_name(str(name))}_{safe_name(self.scenario)}_{self.key()}_seed{int(self.seed)}"
+        """``<policy>@<scenario>_<key>_seed<k>`` (``PolicySpec.file_stem``: ``/`` -> ``+``)."""
+        return f"{self.condition.policy.file_stem()}@{safe_name(self.scenario)}_{self.key()}_seed{int(self.seed)}"
 
 
 @dataclass
@@ -245,25 +196,17 @@ class Failure:
     reason: str
 
 
-def safe_name(name: str) -> str:
-    """``name`` with every character but letters, digits, ``-`` and ``_`` replaced by ``_``."""
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
-
-
 def _env_and_policy(task: EpisodeTask) -> tuple[QuadFormationParallelEnv, Callable[[], Policy]]:
     """A fresh env for ``task`` and a builder of its fresh policy (called after the env exists)."""
-    _, factory, env_overrides = resolve_policy(task.policy)
-    kwargs = dict(task.policy_kwargs)
-    config = build_config(task.scenario, task.overrides, dict(env_overrides(**kwargs)))
-    return QuadFormationParallelEnv(config=config), lambda: build_policy(factory, config, kwargs)
+    c = task.condition
+    return QuadFormationParallelEnv(config=c.config), lambda: c.policy.build(c.config.public(), plant=c.config)
 
 
 def fly(task: EpisodeTask):
     """Fly one episode from scratch (fresh env and policy); returns an ``EpisodeResult``."""
-    grid_hz = task.grid_hz or make_config(task.scenario, **dict(task.overrides)).control_hz
     env, policy = _env_and_policy(task)
     try:
-        return run_episode(env, policy(), task.seed, record=task.record, grid_hz=grid_hz)
+        return run_episode(env, policy(), task.seed, record=task.record, grid_hz=task.condition.grid_hz)
     finally:
         env.close()
 
@@ -274,7 +217,7 @@ def warm_up(tasks: Sequence[EpisodeTask]) -> None:
     Changes no result: every episode builds its own env and policy. Failures are left to the episode."""
     seen = set()
     for task in tasks:
-        key = (repr(task.policy), task.scenario)
+        key = (task.condition.policy.id, task.scenario)
         if key in seen:
             continue
         seen.add(key)
@@ -290,17 +233,6 @@ def warm_up(tasks: Sequence[EpisodeTask]) -> None:
                 env.close()
         except Exception:  # noqa: BLE001, S112 -- the episode itself reports what fails
             continue
-
-
-def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """``write(tmp)`` then rename ``tmp`` to ``path`` (same folder, so the rename is atomic)."""
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 class EpisodeStore:
@@ -411,6 +343,5 @@ def run_episodes(tasks: Sequence[EpisodeTask], executor: Executor | None = None,
     return out
 
 
-__all__ = ["atomic_write", "EpisodeResult", "EpisodeTask", "EpisodeStore", "Failure", "PolicySpec", "build_config",
-           "fly", "jsonable", "is_timing", "progress_bar", "resolve_policy", "run_episode", "run_episodes", "safe_name",
-           "warm_up"]
+__all__ = ["Condition", "EpisodeResult", "EpisodeTask", "EpisodeStore", "Failure", "fly", "is_timing",
+           "resolve_condition", "run_episode", "run_episodes", "warm_up"]

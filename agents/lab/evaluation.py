@@ -6,10 +6,10 @@ metrics (``compute_metrics``: IAE of eq. 48, formation / path RMSE, minimum pair
 distance, collisions, communication losses, constraint violations, crashes, controller
 milliseconds per step), plus their mean / std / min / max over seeds.
 
-**Building the env.** For each seed: ``make_config(scenario, **overrides,
-**PolicyClass.env_overrides(**policy_kwargs))`` (a field that both set differently is an
-error, since the policy could not fly otherwise); the policy is built from
-``env.public_config`` and reset with the seed.
+**Building the env.** Once per study: ``make_config(scenario, **overrides,
+**spec.env_overrides())`` (``agents.presets``; a field that both set differently is an error,
+since the policy could not fly otherwise); every seed builds a fresh env from that config and
+a fresh policy from ``env.public_config``, reset with the seed.
 
 **Common random numbers.** The env draws every random number from its generator seeded
 by ``reset(seed)`` (reset: initial spread, then one 64-bit disturbance key; the white noise
@@ -27,9 +27,9 @@ the applied inputs (``infos[a]["applied_action"]``), the references (the same va
 observations carry, in float64) and the desired path; the policy's ``act`` is timed with
 ``time.perf_counter``.
 
-**Files** (``EvaluationResult.save(out_dir)``): ``<policy>_<scenario>_seed<k>.npz`` per seed
-(``EpisodeRecord.save_npz``, no pickle) and ``<policy>_<scenario>_summary.json`` (settings,
-per-seed metrics, aggregates).
+**Files** (``EvaluationResult.save(out_dir)``): ``<policy>@<scenario>_seed<k>.npz`` per seed
+(``EpisodeRecord.save_npz``, no pickle; ``/`` of a preset name is ``+``: ``mpc+fast@paper_seed0.npz``)
+and ``<policy>@<scenario>_summary.json`` (settings, per-seed metrics, aggregates).
 """
 
 from __future__ import annotations
@@ -43,22 +43,10 @@ from typing import Any
 
 import numpy as np
 
-from quad_formation_env.config import make_config
 from quad_formation_env.metrics import EpisodeRecord
-from quad_formation_env.parallel_env import QuadFormationParallelEnv
 
-from .episodes import (  # one episode: defined there, used and re-exported here
-    EpisodeResult,
-    PolicySpec,
-    atomic_write,
-    build_config,
-    build_policy,
-    jsonable,
-    progress_bar,
-    resolve_policy,
-    run_episode,
-    safe_name,
-)
+from .episodes import EpisodeResult, run_episode
+from .files import atomic_write, jsonable, run_stem
 from .formatting import fmt, seed_text
 
 REPORT_METRICS = ("iae", "formation_rmse_m", "path_rmse_m", "min_pair_distance_m", "collisions", "comm_losses",
@@ -122,7 +110,7 @@ class EvaluationResult:
         """Write the per-seed ``.npz`` records and the JSON summary (each atomic); returns the summary's path."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"{safe_name(self.policy)}_{safe_name(self.scenario)}"
+        stem = run_stem(self.policy, self.scenario)
         files = []
         for e in self.episodes:
             if e.record is not None:
@@ -136,7 +124,7 @@ class EvaluationResult:
 
 
 def evaluate(
-    policy: PolicySpec,
+    policy: Any,
     scenario: str = "paper",
     seeds: Sequence[int] = tuple(range(10)),
     overrides: dict[str, Any] | None = None,
@@ -154,7 +142,8 @@ def evaluate(
     result of a seed does not depend on the others, nor on ``executor``.
 
     Args:
-        policy: registry name, policy class or factory ``(public_config, **policy_kwargs) -> Policy``
+        policy: a policy spec (``agents.presets.resolve``: preset name, ``module:attr``, entry point,
+            ``sb3:PATH.zip``), a policy class, or a factory ``(public_config, **policy_kwargs) -> Policy``
             (a factory runs in this process only: it does not pickle to workers).
         scenario: a ``config.SCENARIOS`` name.
         seeds: env and policy seeds, one episode each.
@@ -180,30 +169,20 @@ def evaluate(
         raise ValueError("evaluate needs at least one seed")
     if out_dir is not None and not record:
         raise ValueError("saving to out_dir needs record=True")
-    kwargs = dict(policy_kwargs or {})
-    name, factory, env_overrides_fn = resolve_policy(policy)
-    policy_overrides = dict(env_overrides_fn(**kwargs))
-    build_config(scenario, overrides, policy_overrides)  # bad names and conflicts raise here
-    grid_hz = make_config(scenario, **dict(overrides or {})).control_hz  # the scenario's grid, not the policy's rate
-    if isinstance(policy, (str, type)):
-        tasks = [EpisodeTask(policy, scenario, s, dict(overrides or {}), kwargs, record, grid_hz) for s in seeds]
-        store = EpisodeStore(Path(out_dir) / "episodes") if out_dir is not None else None
-        outcomes = run_episodes(tasks, executor, store, resume=resume, progress=progress, desc=f"{name} on {scenario}",
-                                log=log)
-    else:  # a factory: in this process, one fresh policy per seed as for the tasks
-        outcomes = []
-        for seed in seeds:
-            config = build_config(scenario, overrides, policy_overrides)
-            env = QuadFormationParallelEnv(config=config)
-            outcomes.append(run_episode(env, build_policy(factory, config, kwargs), seed, record=record,
-                                        grid_hz=grid_hz))
-            env.close()
+    first = EpisodeTask(policy, scenario, seeds[0], dict(overrides or {}), dict(policy_kwargs or {}), record)
+    cond = first.condition  # resolved once: bad names and conflicts raise here
+    name = cond.policy.name
+    tasks = [first.with_seed(s) for s in seeds]
+    local = cond.policy.obj is not None and not isinstance(cond.policy.obj, type)  # a factory does not pickle
+    store = EpisodeStore(Path(out_dir) / "episodes") if out_dir is not None else None
+    outcomes = run_episodes(tasks, None if local else executor, store, resume=resume, progress=progress,
+                            desc=f"{name} on {scenario}", log=log)
     episodes = [o for o in outcomes if not isinstance(o, Failure)]
     failed = {o.seed: o.reason for o in outcomes if isinstance(o, Failure)}
     if not episodes:
         raise RuntimeError(f"every episode of {name} on {scenario!r} failed: {next(iter(failed.values()))}")
-    result = EvaluationResult(name, scenario, [e.seed for e in episodes], dict(overrides or {}), policy_overrides,
-                              grid_hz, episodes, failed=failed)
+    result = EvaluationResult(name, scenario, [e.seed for e in episodes], dict(overrides or {}), dict(cond.needs),
+                              cond.grid_hz, episodes, failed=failed)
     result.summary = aggregate([e.metrics for e in episodes])
     result.wall_s = time.perf_counter() - t_start
     if out_dir is not None:
@@ -233,5 +212,4 @@ def _cell(x: float) -> str:
     return fmt(x, sci_from=1e4)
 
 
-__all__ = ["EvaluationResult", "evaluate", "aggregate", "REPORT_METRICS", "EpisodeResult", "PolicySpec", "build_config",
-           "jsonable", "progress_bar", "resolve_policy", "run_episode"]
+__all__ = ["EvaluationResult", "evaluate", "aggregate", "REPORT_METRICS", "EpisodeResult", "run_episode"]

@@ -26,7 +26,7 @@ ATTITUDE_RATE_IDX = [*ATTITUDE, *RATES]
 
 
 class DitheredPID(CascadedPID):
-    """``CascadedPID`` plus noise-independent excitation, for identification data (DESIGN section 7).
+    """``CascadedPID`` (hierarchy "paper") plus noise-independent excitation, for identification data.
 
     Per control period a random-telegraph (PRBS-like) level ``+-1`` per channel, each held
     ``U{1..dither_max_hold}`` periods, scaled by ``amplitudes`` ``(6,)`` = ``[U1 N, phi_c rad,
@@ -53,7 +53,7 @@ class DitheredPID(CascadedPID):
                                         *(inertia * lim.rate_radps / config.control_dt_s)])
         if data.dither == "none":
             self.amplitudes[:] = 0.0
-        super().__init__(config, gains=data.gains, position_gains=pos)
+        super().__init__(config, hierarchy="paper", gains=data.gains, position_gains=pos)
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -99,5 +99,4 @@ class DitheredPID(CascadedPID):
             self._held_u1 = u1
         self.log["dither"].append(d.copy())
         self.log["open_loop"].append(self._open)
-        lim = self.config.limits
-        return self._pack(live, np.column_stack([u1 + d[0], torques + d[3:]]), lim.u_low, lim.u_high)
+        return self._pack(live, np.column_stack([u1 + d[0], torques + d[3:]]))

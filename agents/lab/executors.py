@@ -55,9 +55,9 @@ THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NU
 
 def preload_modules() -> list[str]:
     """What a worker imports before its first task: torch, the harness and every policy's module."""
-    from agents.base import POLICIES
+    from agents.presets import public_presets
 
-    return ["torch", "agents.lab.episodes", *sorted({v.split(":")[0] for v in POLICIES.values()})]
+    return ["torch", "agents.lab.episodes", *sorted({p.entry_point.split(":")[0] for p in public_presets()})]
 
 
 def _import_modules(names: list[str]) -> None:

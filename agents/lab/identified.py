@@ -2,7 +2,7 @@
 
 The shipped RNN weights were identified on the paper preset's plant (effects scale k = 1). On
 another plant (the model-mismatch sweep's k != 1) they are a wrong model of it, which tests the
-shipped weights, not the method. ``rnn_mpc_identified`` runs the shipped recipe on the episode's
+shipped weights, not the method. ``rnn_mpc/identified`` runs the shipped recipe on the episode's
 own plant: ``generate-data``'s dithered identification set (``DataConfig.dithered()``, seed 0)
 flown by the PID on that plant, then ``train-rnn``'s fit of both subsystems (seed 0, the RNN
 only), and flies RNN-DE-MPC with those weights. The plant enters the identification only, as the
@@ -25,7 +25,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from agents.rnn_mpc import RNNMPC
+from agents.mpc import HierarchicalMPC
 from quad_formation_env.config import EnvConfig, PublicConfig
 
 IDENTIFIED_DIR_ENV = "QUAD_FORMATION_IDENTIFIED_DIR"
@@ -100,24 +100,24 @@ def identify(plant: EnvConfig, seed: int = SEED, root: str | Path | None = None,
     return final
 
 
-class IdentifiedRNNMPC(RNNMPC):
-    """``RNNMPC`` with weights identified on the episode's plant (``identify``; reference row, harness only).
+class IdentifiedRNNMPC(HierarchicalMPC):
+    """RNN-DE-MPC (``HierarchicalMPC``, RNN predictor) identified on the episode's plant (``identify``; harness only).
 
     Args:
         config: the env's ``public_config``.
         plant: the env's full ``EnvConfig``, given by the harness (``harness_plant``).
-        **kwargs: as ``RNNMPC`` (not ``weights_dir`` or ``predictor``).
+        **kwargs: as ``HierarchicalMPC`` (not ``weights_dir`` or ``predictor``).
     """
 
-    name = "rnn_mpc_identified"
+    name = "rnn_mpc/identified"
     harness_plant = True
     """``agents.lab.evaluation.evaluate`` passes ``plant=<EnvConfig>`` to classes that say so."""
 
     def __init__(self, config: PublicConfig, plant: EnvConfig | None = None, **kwargs: Any) -> None:
         if not isinstance(plant, EnvConfig):
             raise ValueError("IdentifiedRNNMPC needs the env's EnvConfig as plant= (a harness-only reference; "
-                             "evaluate('rnn_mpc_identified', ...) passes it)")
+                             "evaluate('rnn_mpc/identified', ...) passes it)")
         clash = sorted({"weights_dir", "predictor"} & set(kwargs))
         if clash:
             raise ValueError(f"IdentifiedRNNMPC identifies its own weights; do not pass {clash}")
-        super().__init__(config, weights_dir=identify(plant), **kwargs)
+        super().__init__(config, predictor="rnn", weights_dir=identify(plant), **kwargs)

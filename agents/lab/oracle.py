@@ -1,13 +1,13 @@
 """The oracle reference MPC (issue 12): the conventional MPC with the true plant model. Harness only.
 
-``OracleMPC`` is ``agents.mpc.ConventionalMPC`` (same hierarchy, cost, DE, feedback compensation)
+``OracleMPC`` is ``agents.mpc.HierarchicalMPC`` (same hierarchy, cost, DE, feedback compensation)
 whose predictor is ``identification.OraclePredictor``: the physics with the **true** plant
 parameters of the episode's ``EnvConfig`` (mass and inertia scales, translational and rotational
 drag) and the **mean** wind, no gust and no noise. No learned model of the plant can do better in
 this model class, so its IAE bounds what RNN-DE-MPC can gain over the nominal model: the "gap"
-of issue 12 is ``IAE(mpc) - IAE(oracle_mpc)``.
+of issue 12 is ``IAE(mpc) - IAE(mpc/oracle)``.
 
-It is never a shipped policy (not in ``agents.base.POLICIES``): a controller never sees the plant
+It is never a shipped policy (a harness-only preset, ``mpc/oracle``): a controller never sees the plant
 effects. The harness (``agents.lab.evaluation.evaluate``) builds it with the env's full
 configuration because the class says ``harness_plant = True``.
 """
@@ -16,22 +16,22 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.mpc import ConventionalMPC, MPCConfig
+from agents.mpc import HierarchicalMPC, MPCConfig
 from quad_formation_env.config import EnvConfig, PublicConfig
 
 from .identification import OraclePredictor
 
 
-class OracleMPC(ConventionalMPC):
+class OracleMPC(HierarchicalMPC):
     """Conventional MPC with the true plant parameters and mean wind (reference row, harness only).
 
     Args:
         config: the env's ``public_config``.
         plant: the env's full ``EnvConfig`` (its ``params`` and ``effects``), given by the harness.
-        mpc_config, hierarchy, overrides: as ``ConventionalMPC``.
+        mpc_config, hierarchy, overrides: as ``HierarchicalMPC``.
     """
 
-    name = "oracle_mpc"
+    name = "mpc/oracle"
     harness_plant = True
     """``agents.lab.evaluation.evaluate`` passes ``plant=<EnvConfig>`` to classes that say so."""
 
@@ -39,7 +39,7 @@ class OracleMPC(ConventionalMPC):
                  hierarchy: str | None = None, **overrides: Any) -> None:
         if not isinstance(plant, EnvConfig):
             raise ValueError("OracleMPC needs the env's EnvConfig as plant= (it is a harness-only reference; "
-                             "evaluate('oracle_mpc', ...) passes it)")
+                             "evaluate('mpc/oracle', ...) passes it)")
         settings = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
         sub = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
         predictor = _MultiRateOracle(plant, sub, settings.n_substeps)

@@ -194,7 +194,7 @@ def save_overlay(records: Mapping[str, EpisodeRecord], path: str | Path, dpi: in
 def save_figure(fig, path: str | Path, dpi: int) -> Path:
     """Write ``fig`` to ``path`` (folders created; atomic: an interrupt leaves no half-written figure);
     returns the path."""
-    from .episodes import atomic_write
+    from .files import atomic_write
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -224,7 +224,7 @@ def write_animation(frames: Sequence[np.ndarray], path: str | Path, fps: float) 
         raise ValueError("no frames to write")
     if not fps > 0:
         raise ValueError(f"fps must be > 0, got {fps}")
-    from .episodes import atomic_write
+    from .files import atomic_write
 
     path.parent.mkdir(parents=True, exist_ok=True)
     stack = np.stack([np.asarray(f, dtype=np.uint8) for f in frames])

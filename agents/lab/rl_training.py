@@ -17,7 +17,7 @@ PPO did not improve in 0.4M steps (quads that sag away get costs of 10^3-10^4 pe
 the bounded reward made it learn, and the warm start saves the first ~1M steps. The shipped
 policy (``agents/weights/ppo_paper.json`` has the command and metrics; 6M agent-steps, 217 s
 of ``learn()`` on one core) reached IAE 1.26 on the paper scenario, seeds 0-9, against 1.51 of
-the PID over the same built-in attitude loop (``pid_translational``), with 72 Table 2
+the PID over the same built-in attitude loop (preset ``pid``), with 72 Table 2
 violations per episode against the PID's 110.
 """
 

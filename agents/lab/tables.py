@@ -10,15 +10,6 @@ import numpy as np
 
 from .formatting import fmt
 
-LABELS = {"pid": "PID", "pid_translational": "PID (translational)", "mpc": "MPC (nominal model)",
-          "rnn_mpc": "RNN-DE-MPC", "ppo": "PPO", "pid_fast": "PID (20 Hz attitude)",
-          "pid_rate_limited": "PID (20 Hz attitude, rate-limited)", "mpc_fast": "MPC (20 Hz rotational MPC)",
-          "mpc_fast_rate_limited": "MPC (20 Hz rotational MPC, Table 2 rates)",
-          "mpc_paper": "MPC (paper: both 4 Hz)", "rnn_mpc_fast": "RNN-DE-MPC (20 Hz rotational MPC)",
-          "rnn_mpc_paper": "RNN-DE-MPC (paper: both 4 Hz)",
-          "oracle_mpc": "oracle MPC (true plant + mean wind; reference, harness only)",
-          "rnn_mpc_identified": "RNN-DE-MPC identified on this plant (reference, harness only)"}
-"""Display names of the registry's policies."""
 PAPER_TABLE4 = {"rnn_mpc": 1.3983, "mpc": 2.3453}
 """The paper's Table 4 (IAE of eq. 48, one run, no seeds stated)."""
 TABLE_METRICS = (
@@ -56,8 +47,11 @@ def _md(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 def label(policy: str) -> str:
-    """The display name of a registry policy."""
-    return LABELS.get(policy, policy)
+    """The display name of a policy: its preset's label (``agents.presets``), else the spec itself."""
+    from agents.presets import DEPRECATED, PRESETS
+
+    preset = PRESETS.get(DEPRECATED.get(policy, policy))
+    return preset.label if preset is not None else policy
 
 
 def metrics_table(data: dict[str, Any], case: str | None = None) -> str:

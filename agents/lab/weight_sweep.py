@@ -18,8 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from .evaluation import evaluate, jsonable, progress_bar
+from .evaluation import evaluate
+from .files import jsonable
 from .formatting import fmt, seed_text
+from .progress import progress_bar
 from .provenance import environment_info
 
 Q_VELOCITIES = (0.0, 0.1, 0.3, 1.0)

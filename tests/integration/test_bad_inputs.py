@@ -44,8 +44,8 @@ CLI_CASES = [
     (["predict-report", "--data", "missing.npz"], "--generate-data"),
     # configuration, checked before any episode
     (["evaluate", "--policy-arg", "nosuch=1"], "policy 'pid' takes no --policy-arg nosuch; valid:"),
-    (["evaluate", "--policy", "rnn_mpc_fast", "--policy-arg", "nosuch=1"], "valid: adapt, adapt_config, alpha,"),
-    (["evaluate", "--policy", "mpc_fast", "--policy-arg", "tilt_lag=step_response"], "needs inner_loop='builtin'"),
+    (["evaluate", "--policy", "rnn_mpc/fast", "--policy-arg", "nosuch=1"], "valid: adapt, adapt_config, alpha,"),
+    (["evaluate", "--policy", "mpc/fast", "--policy-arg", "tilt_lag=step_response"], "needs inner_loop='builtin'"),
     (["evaluate", "--set", "n_quads=7"], "fixed 5-quad formation"),
     (["evaluate", "--scenario", "line", "--set", "n_quads=200"], "disconnected at the start"),
     (["evaluate", "--scenario", "line", "--set", 'n_quads="5"'], "n_quads must be an int, got str"),

@@ -31,41 +31,41 @@ def test_evaluate_smoke(tmp_path, capsys):
     assert code == 0
     assert "iae" in out and "completed episodes: 2/2" in out
     names = {p.name for p in tmp_path.iterdir()}
-    assert {"pid_paper_seed0.npz", "pid_paper_seed1.npz", "pid_paper_summary.json", "pid_paper_table.txt",
-            "pid_paper_seed0_formation_3d.png", "pid_paper_seed0_states.png", "pid_paper_manifest.json"} <= names
-    listed = {f["path"] for f in json.loads((tmp_path / "pid_paper_manifest.json").read_text())["files"]}
+    assert {"pid@paper_seed0.npz", "pid@paper_seed1.npz", "pid@paper_summary.json", "pid@paper_table.txt",
+            "pid@paper_seed0_formation_3d.png", "pid@paper_seed0_states.png", "pid@paper_manifest.json"} <= names
+    listed = {f["path"] for f in json.loads((tmp_path / "pid@paper_manifest.json").read_text())["files"]}
     files = {p.name for p in tmp_path.iterdir() if p.is_file()}  # episodes/ is the resume store, not listed
-    assert listed == files - {"pid_paper_manifest.json"}
-    summary = json.loads((tmp_path / "pid_paper_summary.json").read_text())
+    assert listed == files - {"pid@paper_manifest.json"}
+    summary = json.loads((tmp_path / "pid@paper_summary.json").read_text())
     assert summary["seeds"] == [0, 1] and summary["episodes"][0]["steps"] == 8
 
 
 def test_evaluate_with_options(tmp_path, capsys):
-    code, out, _ = _run(["evaluate", "--policy", "pid_translational", "--scenario", "line", "--duration", "2",
+    code, out, _ = _run(["evaluate", "--policy", "pid", "--scenario", "line", "--duration", "2",
                          "--seeds", "3", "--set", "initial_position_std_m=0", "--policy-arg", "gains=tuned",
                          "--no-plots", "--out", str(tmp_path), "--quiet"], capsys)
-    assert code == 0 and "pid_translational on 'line', seeds 3" in out
+    assert code == 0 and "pid on 'line', seeds 3" in out
     assert not list(tmp_path.glob("*.png"))
 
 
 def test_mpc_settings_as_policy_args(tmp_path, capsys):
     """An MPC's ``MPCConfig`` fields are --policy-arg keywords (JSON lists become tuples) and reach the policy."""
-    argv = ["evaluate", "--policy", "mpc_fast", "--duration", "1", "--seeds", "0", "--no-plots", "--quiet"]
+    argv = ["evaluate", "--policy", "mpc/fast", "--duration", "1", "--seeds", "0", "--no-plots", "--quiet"]
     iae = {}
     for name, extra in (("default", []), ("tuned", ["--policy-arg", "q_rate=[0.01,0.01,0.01]",
                                                     "--policy-arg", "generations=3"])):
         code, _, _ = _run([*argv, *extra, "--out", str(tmp_path / name)], capsys)
         assert code == 0
-        summary = json.loads((tmp_path / name / "mpc_fast_paper_summary.json").read_text())
+        summary = json.loads((tmp_path / name / "mpc+fast@paper_summary.json").read_text())
         iae[name] = summary["episodes"][0]["metrics"]["iae"]
     assert iae["tuned"] != iae["default"]
 
 
 @pytest.mark.parametrize("argv, expect", [
-    (["evaluate", "--policy", "nope"], ["unknown policy 'nope'", "pid", "pid_translational"]),
+    (["evaluate", "--policy", "nope"], ["unknown policy 'nope'", "pid", "mpc/fast", "package.module:attr"]),
     (["evaluate", "--scenario", "nope"], ["unknown scenario 'nope'", "paper", "figure_eight"]),
     (["evaluate", "--set", "no_such_field=1"], ["no_such_field", "duration_s"]),
-    (["evaluate", "--set", "action_mode=translational"], ["conflict"]),
+    (["evaluate", "--set", "action_mode=thrust_torque"], ["conflict"]),
     (["evaluate", "--seeds", "3-1"], ["invalid seeds"]),
     (["evaluate", "--duration", "-1"], ["must be > 0"]),
     (["evaluate", "--policy-arg", "gains=nope"], ["unknown gain set", "tuned"]),

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import base, cli
+from agents import cli, presets
 from agents.lab.compare import Case, compare, generalize, mismatch_sweep
 from agents.lab.plots import plot_bars, plot_sweep
 from agents.lab.tables import iae_table, metrics_table
@@ -29,7 +29,8 @@ import make_results  # noqa: E402
 @pytest.fixture
 def broken_policy(monkeypatch):
     """A registry entry whose module does not exist (like a policy not landed yet)."""
-    monkeypatch.setitem(base.POLICIES, "broken", "agents.no_such_module:Nope")
+    monkeypatch.setitem(presets.PRESETS, "broken", presets.Preset("broken", "agents.no_such_module:Nope", {},
+                                                                  "broken", "a policy not landed yet"))
     return "broken"
 
 
@@ -72,8 +73,8 @@ def test_compare_smoke(runs):
     data = json.loads((folder / "compare.json").read_text())
     assert set(data["results"]["paper"]) == {"pid", "mpc"} and data["seeds"] == [0]
     assert data["environment"]["packages"]["numpy"] and data["environment"]["cpu_count"]
-    names = ("compare_paper_seed0_overlay.png", "pid_paper_seed0_formation_3d.png",
-             "mpc_paper_seed0_relative_errors.png", "pid_paper_seed0.npz", "mpc_paper_summary.json", "compare_table.md")
+    names = ("compare_paper_seed0_overlay.png", "pid@paper_seed0_formation_3d.png",
+             "mpc@paper_seed0_relative_errors.png", "pid@paper_seed0.npz", "mpc@paper_summary.json", "compare_table.md")
     for name in names:
         assert (folder / name).exists(), name
     manifest = json.loads((folder / "compare_manifest.json").read_text())  # the run records what it wrote
@@ -217,17 +218,17 @@ def test_compare_without_policies_prints_the_two_tables(tmp_path, capsys):
                       "--out", str(tmp_path)], capsys)
     assert code == 0
     t1, t2 = out.split("Full hierarchies compared")
-    assert "Outer loops compared" in t1 and "built-in attitude PD 100 Hz" in t1 and "PID (translational)" in t1
-    assert "IAE / PID (translational) (paired, 95 % CI)" in t1 and "share of rate samples" in t1
+    assert "Outer loops compared" in t1 and "built-in attitude PD 100 Hz" in t1 and "| PID |" in t1
+    assert "IAE / PID (paired, 95 % CI)" in t1 and "share of rate samples" in t1
     assert "rotational DE-MPC 4 Hz" in t2 and "attitude PID 4 Hz" in t2 and "MPC (paper: both 4 Hz)" in t2
     first = json.loads((tmp_path / "compare.json").read_text())
     second = json.loads((tmp_path / "compare_hierarchy.json").read_text())
-    assert first["policies"] == ["pid_translational", "mpc", "rnn_mpc", "ppo"]
-    assert second["policies"] == ["pid", "mpc_paper", "rnn_mpc_paper"]
+    assert first["policies"] == ["pid", "mpc", "rnn_mpc", "ppo"]
+    assert second["policies"] == ["pid/paper", "mpc/paper", "rnn_mpc/paper"]
     assert "--hierarchy paper" in second["settings"]["command_line"]
     res = second["results"]["paper"]
-    ratio = [e["metrics"]["iae"] / p["metrics"]["iae"] for e, p in zip(res["mpc_paper"]["episodes"],
-                                                                        res["pid"]["episodes"], strict=True)]
+    ratio = [e["metrics"]["iae"] / p["metrics"]["iae"] for e, p in zip(res["mpc/paper"]["episodes"],
+                                                                        res["pid/paper"]["episodes"], strict=True)]
     assert f"{np.mean(ratio):.4g}" in t2
 
 

@@ -11,7 +11,8 @@ import pytest
 import quad_formation_env as qf
 from agents.lab import plots
 from agents.lab.evaluation import EvaluationResult, aggregate, evaluate, run_episode
-from agents.pid import CascadedPID, TranslationalPID
+from agents.pid import CascadedPID
+from agents.presets import resolve
 from quad_formation_env.metrics import EpisodeRecord, compute_metrics
 
 # Achieved on the paper scenario, seeds 0-9 (see agents/pid.py): IAE 2.145 +- 0.27 (max 2.57),
@@ -51,7 +52,7 @@ def test_env_rng_use_does_not_depend_on_the_policy():
     """Same seed -> same initial state and the same generator state after every step, whatever the
     actions (PID, hover, or the translational mode)."""
     runs = []
-    cases = (("thrust_torque", CascadedPID), ("thrust_torque", Hover), ("translational", TranslationalPID))
+    cases = (("thrust_torque", resolve("pid/paper")), ("thrust_torque", Hover), ("translational", resolve("pid")))
     for mode, policy_cls in cases:
         env = qf.parallel_env("paper", duration_s=3.0, action_mode=mode)
         policy = policy_cls(env.public_config)
@@ -67,9 +68,9 @@ def test_env_rng_use_does_not_depend_on_the_policy():
 
 
 def test_evaluate_records_metrics_and_saves(tmp_path):
-    result = evaluate("pid", seeds=[0, 1], overrides={"duration_s": 5.0}, out_dir=tmp_path)
+    result = evaluate("pid/paper", seeds=[0, 1], overrides={"duration_s": 5.0}, out_dir=tmp_path)
     assert isinstance(result, EvaluationResult)
-    assert result.policy == "pid" and result.seeds == [0, 1]
+    assert result.policy == "pid/paper" and result.seeds == [0, 1]
     assert result.env_overrides == {"action_mode": "thrust_torque"}
     assert all(e.completed and e.steps == 20 for e in result.episodes)
     rec = result.records[0]
@@ -80,17 +81,17 @@ def test_evaluate_records_metrics_and_saves(tmp_path):
     assert result.summary["iae"]["mean"] == pytest.approx(iae.mean())
     assert result.summary["iae"]["std"] == pytest.approx(iae.std(ddof=1))
     # files: one npz per seed plus the JSON summary; the records reproduce the metrics
-    summary = json.loads((tmp_path / "pid_paper_summary.json").read_text())
-    assert summary["record_files"] == ["pid_paper_seed0.npz", "pid_paper_seed1.npz"]
-    loaded = EpisodeRecord.load_npz(tmp_path / "pid_paper_seed1.npz")
+    summary = json.loads((tmp_path / "pid+paper@paper_summary.json").read_text())
+    assert summary["record_files"] == ["pid+paper@paper_seed0.npz", "pid+paper@paper_seed1.npz"]
+    loaded = EpisodeRecord.load_npz(tmp_path / "pid+paper@paper_seed1.npz")
     assert compute_metrics(loaded)["iae"] == pytest.approx(result.episodes[1].metrics["iae"])
     assert "iae" in result.table() and "completed episodes: 2/2" in result.table()
 
 
 def test_evaluate_is_deterministic_and_accepts_classes_and_factories():
-    a = evaluate("pid", seeds=[3], overrides={"duration_s": 3.0})
-    b = evaluate(CascadedPID, seeds=[3], overrides={"duration_s": 3.0})
-    c = evaluate(lambda cfg: CascadedPID(cfg), seeds=[3], overrides={"duration_s": 3.0})
+    a = evaluate("pid/paper", seeds=[3], overrides={"duration_s": 3.0})
+    b = evaluate(CascadedPID, seeds=[3], overrides={"duration_s": 3.0}, policy_kwargs={"hierarchy": "paper"})
+    c = evaluate(lambda cfg: CascadedPID(cfg, hierarchy="paper"), seeds=[3], overrides={"duration_s": 3.0})
     for r in (b, c):
         np.testing.assert_array_equal(a.records[0].states, r.records[0].states)
     assert b.policy == "pid"
@@ -104,7 +105,7 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="valid"):
         evaluate("pid", scenario="no_such_scenario", seeds=[0])
     with pytest.raises(ValueError, match="conflict"):
-        evaluate("pid", seeds=[0], overrides={"action_mode": "translational"})
+        evaluate("pid/paper", seeds=[0], overrides={"action_mode": "translational"})
     with pytest.raises(ValueError, match="seed"):
         evaluate("pid", seeds=[])
 
@@ -127,7 +128,8 @@ def test_other_control_rate_is_scored_on_the_scenario_grid():
 def test_run_episode_calls_back_every_step():
     env = qf.parallel_env("paper", duration_s=1.0)
     seen = []
-    res = run_episode(env, CascadedPID(env.public_config), 0, on_step=lambda e: seen.append(e.time_s))
+    pid = CascadedPID(env.public_config, hierarchy="paper")
+    res = run_episode(env, pid, 0, on_step=lambda e: seen.append(e.time_s))
     assert seen == [0.0, 0.25, 0.5, 0.75, 1.0] and res.steps == 4
 
 

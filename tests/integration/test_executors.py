@@ -16,6 +16,7 @@ import pytest
 from agents.lab.episodes import EpisodeStore, EpisodeTask, Failure, is_timing, run_episodes
 from agents.lab.evaluation import evaluate
 from agents.lab.executors import MissingExtraError, Outcome, ProcessExecutor, SerialExecutor, make_executor
+from agents.pid import CascadedPID
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -144,9 +145,17 @@ def test_warm_up_runs_once_per_worker_before_its_tasks(tmp_path):
         assert [o.value for o in outs] == [0, 10, 20, 30] and all(o.attempts == 1 for o in outs)
 
 
+class _FailsOnSeed1(CascadedPID):
+    """A PID whose episode with seed 1 raises while it flies."""
+
+    def reset(self, seed=None):
+        if seed == 1:
+            raise RuntimeError("no_such_gains on seed 1")
+        super().reset(seed)
+
+
 def test_failed_episodes_are_reported_and_the_rest_goes_on(tmp_path):
-    tasks = [EpisodeTask("pid", "paper", s, {"duration_s": 1.0}, {"gains": g}) for s, g in
-             [(0, "tuned"), (1, "no_such_gains"), (2, "tuned")]]
+    tasks = [EpisodeTask(_FailsOnSeed1, "paper", s, {"duration_s": 1.0}) for s in range(3)]
     store = EpisodeStore(tmp_path)
     out = run_episodes(tasks, SerialExecutor(), store)
     assert isinstance(out[1], Failure) and out[1].seed == 1 and "no_such_gains" in out[1].reason
@@ -176,7 +185,7 @@ def _evaluate_cmd(out: Path, *extra: str) -> list[str]:
 
 
 def _summary(out: Path) -> dict:
-    data = json.loads((out / "pid_paper_summary.json").read_text())
+    data = json.loads((out / "pid@paper_summary.json").read_text())
     for e in data["episodes"]:
         e["metrics"] = {k: v for k, v in e["metrics"].items() if not is_timing(k)}
     return {k: data[k] for k in ("episodes", "seeds", "failed")} | {
@@ -193,7 +202,7 @@ def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_summary(tmp_path):
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     done = len(list((killed / "episodes").glob("*.json")))
     assert done == 3, f"the run should be killed after its 3rd episode, it had {done} of 8"
-    assert not (killed / "pid_paper_summary.json").exists()
+    assert not (killed / "pid@paper_summary.json").exists()
     res = subprocess.run(_evaluate_cmd(killed, "--workers", "2", "--resume"), check=True, env=env,
                          capture_output=True, text=True, timeout=600)
     assert f"resuming: {done} of 8 episodes" in res.stdout

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import quad_formation_env
-from agents.base import POLICIES
 from agents.lab import identified
 from agents.lab.datagen import DataConfig
 from agents.lab.evaluation import evaluate
 from agents.lab.identified import IdentifiedRNNMPC, identify, plant_key
+from agents.presets import PRESETS, public_presets
 from agents.rnn_mpc import load_rnn_weights
 from quad_formation_env.config import make_config
 from quad_formation_env.params import PlantEffects
@@ -49,7 +49,7 @@ def test_identify_caches_per_plant_and_writes_atomically(tmp_path, monkeypatch):
 
 
 def test_identified_row_is_harness_only_and_checks_its_arguments(tmp_path):
-    assert "rnn_mpc_identified" not in POLICIES
+    assert PRESETS["rnn_mpc/identified"].harness_only and "rnn_mpc/identified" not in {p.name for p in public_presets()}
     env = quad_formation_env.parallel_env("paper", **IdentifiedRNNMPC.env_overrides())
     with pytest.raises(ValueError, match="harness"):
         IdentifiedRNNMPC(env.public_config)

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from agents.lab.evaluation import evaluate
-from agents.mpc import ConventionalMPC
+from agents.presets import resolve
 from quad_formation_env.config import make_config
+
+ConventionalMPC = resolve("mpc")
 
 
 def _check(result, max_formation_rmse_m: float, min_distance_m: float) -> None:
@@ -66,14 +68,14 @@ def test_bench_mpc_quick_smoke():
     result = bench_mpc.run(argparse.Namespace(quick=True, repeats=1))
     for key in ("scipy_ratio", "ours_cost", "scipy_cost"):
         assert np.isfinite(result[key]) and result[key] > 0, key
-    assert set(result["period_cpu_ms"]) == {"mpc", "mpc_fast"}
+    assert set(result["period_cpu_ms"]) == {"mpc", "mpc/fast"}
     assert all(np.isfinite(v) and v > 0 for v in result["period_cpu_ms"].values())
-    assert "rotational DE-MPC 20 Hz" in result["loops"]["mpc_fast"]
+    assert "rotational DE-MPC 20 Hz" in result["loops"]["mpc/fast"]
     assert len(bench_mpc.rows(result)) >= 10
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("mpc, pid", [("mpc", "pid_translational"), ("mpc_fast", "pid_fast")])
+@pytest.mark.parametrize("mpc, pid", [("mpc", "pid"), ("mpc/fast", "pid/fast")])
 def test_default_mpc_beats_the_same_inner_loop_pid(mpc, pid):
     """Seeds 100-102 (tuning seeds), full paper episodes: the MPC's IAE is below the PID's with the same
     inner loop on every seed, and its Table 2 rate violations stay under 5 % of the rate samples."""

@@ -6,22 +6,22 @@ import numpy as np
 import pytest
 
 import quad_formation_env
-from agents.base import POLICIES
 from agents.lab.evaluation import evaluate
 from agents.lab.oracle import OracleMPC
-from agents.mpc import ConventionalMPC
+from agents.mpc import HierarchicalMPC
+from agents.presets import PRESETS, public_presets
 from quad_formation_env.config import make_config
 from quad_formation_env.params import PlantEffects, pack
 
 
 def test_oracle_is_harness_only_and_needs_the_plant():
-    assert "oracle_mpc" not in POLICIES
+    assert PRESETS["mpc/oracle"].harness_only and "mpc/oracle" not in {p.name for p in public_presets()}
     env = quad_formation_env.parallel_env("paper", **OracleMPC.env_overrides())
     with pytest.raises(ValueError, match="harness"):
         OracleMPC(env.public_config)
     plant = make_config("paper", **OracleMPC.env_overrides())
     mpc = OracleMPC(env.public_config, plant=plant)
-    assert isinstance(mpc, ConventionalMPC) and mpc.predictor.name == "oracle"
+    assert isinstance(mpc, HierarchicalMPC) and mpc.predictor.name == "oracle"
     # the oracle's model is the true plant: a 10 % heavier quad sinks at the nominal hover thrust
     x0 = np.zeros((1, 6))
     u = np.array([[[plant.params.mass_kg * plant.params.gravity_mps2, 0.0, 0.0]]])

@@ -140,11 +140,11 @@ def cluster():
 
 def _results(out: Path) -> dict:
     """The summary's episodes and statistics without the measured ``ms_*`` times, and each seed's record."""
-    data = json.loads((out / "pid_paper_summary.json").read_text())
+    data = json.loads((out / "pid@paper_summary.json").read_text())
     for e in data["episodes"]:
         e["metrics"] = {k: v for k, v in e["metrics"].items() if not is_timing(k)}
     records = {}
-    for f in sorted(out.glob("pid_paper_seed*.npz")):
+    for f in sorted(out.glob("pid@paper_seed*.npz")):
         with np.load(f) as z:
             records[f.name] = {k: z[k].tobytes() for k in ("states", "actions", "ref_positions", "rewards")}
     return {k: data[k] for k in ("episodes", "seeds", "failed")} | {
@@ -191,7 +191,7 @@ def test_a_study_survives_a_lost_node(serial, cluster, tmp_path):
         f"the node was never caught flying an episode: it started {_fly_starts(node_dir) - node_before}")
     assert study.returncode == 0, text[-3000:]
     assert f"completed episodes: {N}/{N}" in text
-    flown = {k: json.loads((tmp_path / k / "pid_paper_summary.json").read_text())["wall_s"] for k in ("whole", "lost")}
+    flown = {k: json.loads((tmp_path / k / "pid@paper_summary.json").read_text())["wall_s"] for k in ("whole", "lost")}
     print(f"\n{N} episodes on 2 nodes: {whole_s:.1f} s whole, {lost_s:.1f} s losing one (killed {kill_s:.1f} s in, "
           f"after {done_at_kill} episodes); of which flying {flown['whole']:.1f} s and {flown['lost']:.1f} s")
     assert _results(out) == _results(tmp_path / "serial")

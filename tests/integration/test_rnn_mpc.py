@@ -10,10 +10,14 @@ import pytest
 
 import quad_formation_env
 from agents.lab.evaluation import evaluate
-from agents.mpc import ConventionalMPC
+from agents.mpc import HierarchicalMPC
 from agents.predictors import Predictor
+from agents.presets import resolve
 from agents.rnn import SUBSYSTEMS, AdaptConfig, DynamicalRNN
-from agents.rnn_mpc import RNNMPC, WEIGHTS_DIR, PaperRNNMPC, RNNPredictor, load_rnn_weights
+from agents.rnn_mpc import WEIGHTS_DIR, RNNPredictor, load_rnn_weights
+
+RNNMPC, PaperRNNMPC = resolve("rnn_mpc"), resolve("rnn_mpc/paper")
+
 
 PLAIN_LAW = AdaptConfig(average_periods=1.0, dead_zone=0.0)
 """The discretized law without averaging or dead-zone: every transition moves the weights."""
@@ -65,7 +69,7 @@ def test_shipped_weights_metadata(shipped):
 
 def test_rnn_mpc_is_a_conventional_mpc_with_the_rnn_predictor():
     env, mpc = _env_and_mpc(RNNMPC)
-    assert isinstance(mpc, ConventionalMPC) and isinstance(mpc.predictor, RNNPredictor)
+    assert isinstance(mpc, HierarchicalMPC) and isinstance(mpc.predictor, RNNPredictor)
     assert isinstance(mpc.predictor, Predictor) and not hasattr(mpc.predictor, "compiled_params")
     assert mpc.name == "rnn_mpc" and not mpc.predictor.adapt  # ADAPT_DEFAULT: measured not to help
     assert RNNMPC(env.public_config, adapt=True).predictor.adapt

@@ -41,12 +41,10 @@ def floating_point_signature() -> dict[str, object]:
 def run(name: str) -> dict[str, object]:
     """``{"rewards", "observations", "actions"}`` (lists over steps of ``{agent: value}``) and
     ``"metrics"`` (``{name: value}``)."""
-    import quad_formation_env as qf
-    from agents.base import make_policy, policy_class
+    from agents.presets import make_env, make_policy
     from quad_formation_env.metrics import EpisodeRecorder, compute_metrics
 
-    overrides = dict(policy_class(name).env_overrides())
-    env = qf.parallel_env(SCENARIO, **overrides)
+    env = make_env(name, SCENARIO)
     policy = make_policy(name, env.public_config)
     obs, _ = env.reset(seed=SEED)
     policy.reset(seed=SEED)

@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python tests/regression/record.py
 
-Runs ``episodes.run`` for every name in ``agents.base.POLICIES`` and writes the values with
+Runs ``episodes.run`` for every shipped preset (``agents.presets.public_presets``) and writes the values with
 the commit they were recorded at and the machine's ``floating_point_signature``.
 """
 
@@ -20,12 +20,12 @@ from episodes import SCENARIO, SEED, STEPS, floating_point_signature, run  # noq
 
 
 def main() -> int:
-    from agents.base import POLICIES
+    from agents.presets import public_presets
 
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True).stdout
     data = {"commit": commit.strip(), "scenario": SCENARIO, "seed": SEED, "steps": STEPS,
             "floating_point_signature": floating_point_signature(),
-            "policies": {name: run(name) for name in sorted(POLICIES)}}
+            "policies": {p.name: run(p.name) for p in public_presets()}}
     path = HERE / "recorded_episodes.json"
     path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     print(f"wrote {path} ({len(data['policies'])} policies, commit {data['commit']})")

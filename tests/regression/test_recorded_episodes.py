@@ -1,6 +1,6 @@
 """Seeded results stay what they were: a short episode of every registered policy against recorded values.
 
-``recorded_episodes.json`` holds, for every name in ``agents.base.POLICIES``, the rewards,
+``recorded_episodes.json`` holds, for every shipped preset (``agents.presets``), the rewards,
 observations, actions and metrics of ``episodes.STEPS`` control steps of the paper scenario
 with seed ``episodes.SEED``, and the ``floating_point_signature`` of the machine that recorded
 them. Refactors must reproduce them:
@@ -42,9 +42,9 @@ METRIC_RTOL = 1e-5
 
 
 def test_recording_covers_the_registry():
-    from agents.base import POLICIES
+    from agents.presets import public_presets
 
-    assert sorted(RECORDED["policies"]) == sorted(POLICIES)
+    assert sorted(RECORDED["policies"]) == sorted(p.name for p in public_presets())
     assert (RECORDED["scenario"], RECORDED["seed"], RECORDED["steps"]) == (SCENARIO, SEED, STEPS)
 
 

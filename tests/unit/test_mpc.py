@@ -9,13 +9,15 @@ import pytest
 
 import agents.mpc as mpc_mod
 from agents import de
-from agents.base import make_policy
-from agents.mpc import ConventionalMPC, HierarchicalMPC, MPCConfig, PaperMPC, move_scale
+from agents.mpc import MPCConfig, move_scale
 from agents.mpc_cost import SubsystemCost, settings_vector
 from agents.mpc_settings import hierarchy_config, lqr_terminal, tilt_lag_weight
 from agents.predictors import NominalPredictor
+from agents.presets import resolve
 from quad_formation_env.config import make_config
 from quad_formation_env.observations import ObservationLayout
+
+ConventionalMPC, FastMPC, PaperMPC = resolve("mpc"), resolve("mpc/fast"), resolve("mpc/paper")
 
 T = 0.25
 
@@ -62,12 +64,12 @@ def test_unknown_override_and_wrong_action_mode_raise(config):
     with pytest.raises(ValueError, match="translational"):
         ConventionalMPC(config)
     with pytest.raises(ValueError, match="control_hz=20"):
-        HierarchicalMPC(config)
+        FastMPC(config)
     assert ConventionalMPC.env_overrides() == {"action_mode": "translational", "control_hz": 4.0}
     assert PaperMPC.env_overrides() == {"action_mode": "thrust_torque", "control_hz": 4.0}
     assert PaperMPC.env_overrides(horizon=5)["preview_steps"] == 5
     # the fast hierarchy runs the env at 20 Hz and needs the preview of 3 translational periods
-    assert HierarchicalMPC.env_overrides() == {"action_mode": "thrust_torque", "control_hz": 20.0,
+    assert FastMPC.env_overrides() == {"action_mode": "thrust_torque", "control_hz": 20.0,
                                                "preview_steps": 15}
     assert ConventionalMPC.env_overrides(hierarchy="fast", rotational_hz=8.0)["control_hz"] == 8.0
 
@@ -285,7 +287,7 @@ SMALL = {"pop_size": 12, "generations": 6}
 
 def test_act_contract(config):
     env, obs = _observations(config)
-    pol = make_policy("mpc_paper", env.public_config, **SMALL)
+    pol = PaperMPC(env.public_config, **SMALL)
     pol.reset(seed=3)
     act = pol.act(obs)
     space = env.action_space("quad_0")

@@ -9,8 +9,11 @@ import pytest
 import agents.mpc as mpc_mod
 import quad_formation_env as qfe
 from agents import de
-from agents.mpc import ConventionalMPC, HierarchicalMPC
-from agents.rnn_mpc import RNNMPC, HierarchicalRNNMPC
+from agents.presets import resolve
+
+ConventionalMPC, FastMPC = resolve("mpc"), resolve("mpc/fast")
+RNNMPC, FastRNNMPC = resolve("rnn_mpc"), resolve("rnn_mpc/fast")
+
 
 SMALL = {"pop_size": 12, "generations": 6, "rotational_pop_size": 8, "rotational_generations": 4}
 
@@ -52,10 +55,10 @@ def test_builtin_inner_loop_outputs_translational_commands(monkeypatch):
 def test_fast_hierarchy_schedules_both_loops(monkeypatch):
     """Translational solve every 5th env step (4 Hz at 20 Hz), rotational every step; U1 held over the
     translational period; the rotational reference switches to u(k+1) after t_{k+1}."""
-    env, obs = _env(HierarchicalMPC)
+    env, obs = _env(FastMPC)
     cfg = env.public_config
     assert (cfg.action_mode, cfg.control_hz, cfg.preview_steps) == ("thrust_torque", 20.0, 15)
-    pol = HierarchicalMPC(cfg, **SMALL)
+    pol = FastMPC(cfg, **SMALL)
     assert pol.spp == 5 and pol.solvers["rotational"].period_s == pytest.approx(0.05)
     calls = _spy(monkeypatch)
     u1, refs = [], []
@@ -82,8 +85,8 @@ def test_fast_hierarchy_schedules_both_loops(monkeypatch):
 
 
 def test_nominal_predictor_runs_each_subsystem_at_its_period():
-    env, _ = _env(HierarchicalMPC)
-    pol = HierarchicalMPC(env.public_config, **SMALL)
+    env, _ = _env(FastMPC)
+    pol = FastMPC(env.public_config, **SMALL)
     assert pol.predictor.periods == {"translational": 0.25, "rotational": 0.05}
     x0 = np.zeros((1, 6))
     x0[0, 1] = 1.0  # roll rate 1 rad/s, no torque: phi advances by rate x period
@@ -96,8 +99,8 @@ def test_rnn_mpc_hierarchies_use_the_rnn_at_each_period():
     pol = RNNMPC(env.public_config, **SMALL)
     pol.reset(seed=1)
     assert all(np.all(np.isfinite(a)) for a in pol.act(obs).values())
-    env, obs = _env(HierarchicalRNNMPC)
-    pol = HierarchicalRNNMPC(env.public_config, **SMALL)
+    env, obs = _env(FastRNNMPC)
+    pol = FastRNNMPC(env.public_config, **SMALL)
     assert pol.predictor.periods == {"translational": 0.25, "rotational": 0.05}
     pol.reset(seed=1)
     for _ in range(2):

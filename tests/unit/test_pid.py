@@ -2,22 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from agents.base import Policy, make_policy
+from agents.base import Policy
 from agents.pid import (
     GAIN_SETS,
     AttitudePIDGains,
     CascadedPID,
     PositionGains,
-    TranslationalPID,
     attitude_pid,
     position_pid,
     thrust_command,
 )
+from agents.presets import make_policy
 from quad_formation_env import make_config
 from quad_formation_env.dynamics import tilt_from_translational
 from quad_formation_env.observations import OBS_BOUND, ObservationLayout
@@ -27,6 +28,16 @@ from quad_formation_env.state import ATTITUDE, POSITION
 @pytest.fixture
 def public():
     return make_config("paper").public()
+
+
+def _cascaded(config, **kwargs):
+    """The PID with its own attitude loop at the control rate (``[U1..U4]``)."""
+    return CascadedPID(config, hierarchy="paper", **kwargs)
+
+
+def _translational(config, **kwargs):
+    """The position PID over the env's built-in attitude loop (``[U1, u_x, u_y]``)."""
+    return CascadedPID(dataclasses.replace(config, action_mode="translational"), hierarchy="builtin", **kwargs)
 
 
 def _obs(config, states, ref_pos, ref_vel=None, ref_acc=None, psi=math.pi / 6):
@@ -139,13 +150,13 @@ def test_gain_validation():
 
 
 def test_policy_protocol_and_registry(public):
-    pid = make_policy("pid", public)
+    pid = make_policy("pid/paper", public)
     assert isinstance(pid, Policy) and isinstance(pid, CascadedPID)
-    assert isinstance(make_policy("pid_translational", public), TranslationalPID)
-    assert CascadedPID.env_overrides() == {"action_mode": "thrust_torque"}
-    assert TranslationalPID.env_overrides() == {"action_mode": "translational"}
+    assert make_policy("pid", dataclasses.replace(public, action_mode="translational")).hierarchy == "builtin"
+    assert CascadedPID.env_overrides(hierarchy="paper") == {"action_mode": "thrust_torque"}
+    assert CascadedPID.env_overrides() == {"action_mode": "translational"}
     with pytest.raises(ValueError, match="valid"):
-        CascadedPID(public, gains="nope")
+        _cascaded(public, gains="nope")
     assert set(GAIN_SETS) >= {"tuned", "tuned_translational", "datagen"}
     with pytest.raises(TypeError):
         CascadedPID({"n_quads": 5})
@@ -153,13 +164,13 @@ def test_policy_protocol_and_registry(public):
 
 def test_hover_at_reference_gives_hover_command(public):
     s = _hover_states(public)
-    pid = CascadedPID(public)
+    pid = _cascaded(public)
     act = pid.act(_obs(public, s, s[:, POSITION]))
     u = np.stack([act[f"quad_{i}"] for i in range(public.n_quads)])
     assert u.dtype == np.float32
     np.testing.assert_allclose(u[:, 0], public.params.hover_thrust_n, rtol=1e-6)
     np.testing.assert_allclose(u[:, 1:], 0.0, atol=1e-5)
-    ut = TranslationalPID(public).act(_obs(public, s, s[:, POSITION]))
+    ut = _translational(public).act(_obs(public, s, s[:, POSITION]))
     np.testing.assert_allclose(ut["quad_0"], [public.params.hover_thrust_n, 0.0, 0.0], atol=1e-5)
 
 
@@ -168,7 +179,7 @@ def test_direction_of_response(public):
     s = _hover_states(public)[:1]
     cfg = make_config("tracking").public()
     s[0, POSITION] = 0.0
-    pid = CascadedPID(cfg)
+    pid = _cascaded(cfg)
     pid.act(_obs(cfg, s, np.array([[2.0, 0.0, 0.0]])))
     u = pid.diagnostics["u_translational"][0]
     assert u[1] > 0 and abs(u[2]) < 1e-9
@@ -181,15 +192,15 @@ def test_nan_observation_raises(public):
     obs = _obs(public, s, s[:, POSITION])
     obs["quad_3"] = obs["quad_3"].copy()
     obs["quad_3"][5] = np.nan
-    for cls in (CascadedPID, TranslationalPID):
+    for build in (_cascaded, _translational):
         with pytest.raises(ValueError, match="quad_3"):
-            cls(public).act(obs)
+            build(public).act(obs)
 
 
 def test_unknown_agent_and_subsets(public):
     s = _hover_states(public)
     obs = _obs(public, s, s[:, POSITION])
-    pid = CascadedPID(public)
+    pid = _cascaded(public)
     with pytest.raises(KeyError):
         pid.act({**obs, "quad_9": obs["quad_0"]})
     assert set(pid.act({"quad_1": obs["quad_1"], "quad_4": obs["quad_4"]})) == {"quad_1", "quad_4"}
@@ -198,15 +209,15 @@ def test_unknown_agent_and_subsets(public):
         pid.act({"quad_0": obs["quad_0"][:10]})
 
 
-@pytest.mark.parametrize("cls", [CascadedPID, TranslationalPID])
+@pytest.mark.parametrize("cls", [_cascaded, _translational])
 def test_outputs_finite_and_inside_action_space(public, cls):
     """Random and extreme observations (up to the observation bound) give finite in-range actions."""
     rng = np.random.default_rng(0)
     layout = ObservationLayout(public.n_quads, public.preview_steps)
     pid = cls(public)
     lim = public.limits
-    low = lim.u_low if cls is CascadedPID else np.array([lim.u1_n[0], -1, -1])
-    high = lim.u_high if cls is CascadedPID else np.array([lim.u1_n[1], 1, 1])
+    low = lim.u_low if cls is _cascaded else np.array([lim.u1_n[0], -1, -1])
+    high = lim.u_high if cls is _cascaded else np.array([lim.u1_n[1], 1, 1])
     for scale in (1.0, 100.0, OBS_BOUND):
         for _ in range(20):
             obs = (rng.standard_normal((public.n_quads, layout.size)) * scale).astype(np.float32)
@@ -220,7 +231,7 @@ def test_outputs_finite_and_inside_action_space(public, cls):
 
 def test_reset_clears_integrators(public):
     s = _hover_states(public)
-    pid = CascadedPID(public)
+    pid = _cascaded(public)
     for _ in range(5):
         pid.act(_obs(public, s, s[:, POSITION] + 0.5))
     assert np.any(pid.position_integral != 0)
@@ -231,7 +242,7 @@ def test_reset_clears_integrators(public):
 def test_gain_sets_are_fixed_numbers():
     """The attitude gains are the 4 Hz deadbeat design at any control rate (at higher rates they
     act as a PD with natural frequency 4 rad/s; recomputing deadbeat gains there would saturate)."""
-    slow = CascadedPID(make_config("paper").public())
-    fast = CascadedPID(make_config("paper", control_hz=10.0).public())
+    slow = _cascaded(make_config("paper").public())
+    fast = _cascaded(make_config("paper", control_hz=10.0).public())
     assert slow.attitude_gains == fast.attitude_gains
     assert slow.attitude_gains.kp[0] == pytest.approx(16.0) and slow.attitude_gains.kd[0] == pytest.approx(6.0)

@@ -1,0 +1,323 @@
+"""The preset table, and policy specs: everything a policy name may be.
+
+A **preset** is a named configuration of one controller family: ``register(name, entry_point,
+kwargs, label=..., summary=...)`` in the style of ``gymnasium.register``. The table below is the
+only list of the shipped controllers: tables, ``quad-formation policies``, the docs and the
+regression recordings derive from it. Names follow one scheme, ``family`` or
+``family/hierarchy``: the bare family flies over the env's built-in attitude loop (4 Hz outer
+loop, attitude PD at the physics rate); ``/fast`` puts the family's own attitude controller at
+20 Hz under the 4 Hz outer loop; ``/paper`` is the paper's literal hierarchy, both loops at 4 Hz.
+
+A **policy spec** (``resolve(spec)``) is one of
+
+- a preset name (``"mpc/fast"``); a deprecated name of an earlier version (``DEPRECATED``) still
+  resolves, with one warning per process;
+- ``"package.module:attribute"``: a ``Policy`` class or a factory ``(public_config, **kwargs) ->
+  Policy`` (an ``env_overrides(**kwargs)`` attribute declares the env it needs);
+- the name of an entry point in the group ``quad_formation.policies`` (a third-party package
+  declares ``[project.entry-points."quad_formation.policies"] mine = "pkg.mod:MyPolicy"``);
+- ``"sb3:PATH.zip"``: a stable-baselines3 model (PPO, A2C, SAC, TD3) trained on the project's
+  Gymnasium ids or its swarm adapter (``agents.rl.SB3ZipPolicy``).
+
+The resolved ``PolicySpec`` is frozen and picklable: it carries the spec text and keywords, and
+workers import what it names themselves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import importlib.metadata
+import re
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+ENTRY_POINT_GROUP = "quad_formation.policies"
+SB3_PREFIX = "sb3:"
+_NAME = re.compile(r"^[a-z][a-z0-9_]*(/[a-z0-9][a-z0-9_-]*)?$")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One row of the preset table: ``entry_point`` (``"module:attr"``) called with ``kwargs``."""
+
+    name: str
+    entry_point: str
+    kwargs: Mapping[str, Any]
+    label: str
+    """Display name in tables and figures."""
+    summary: str
+    """One line: what it is."""
+    requires: tuple[str, ...] = ()
+    """Importable modules it needs beyond the default install."""
+    harness_only: bool = False
+    """A reference row that the harness builds with the plant (never a shipped controller)."""
+
+
+PRESETS: dict[str, Preset] = {}
+"""Every preset, in registration order."""
+
+
+def register(name: str, entry_point: str, kwargs: Mapping[str, Any] | None = None, *, label: str, summary: str,
+             requires: tuple[str, ...] = (), harness_only: bool = False) -> Preset:
+    """Add a preset to ``PRESETS`` (``ValueError`` for a bad or taken name or entry point)."""
+    if not _NAME.match(name):
+        raise ValueError(f"preset name {name!r} must be 'family' or 'family/variant' (lower case, digits, _ and -)")
+    if name in PRESETS or name in DEPRECATED:
+        raise ValueError(f"preset {name!r} is already registered")
+    if entry_point.count(":") != 1:
+        raise ValueError(f"entry point {entry_point!r} must be 'package.module:attribute'")
+    PRESETS[name] = Preset(name, entry_point, MappingProxyType(dict(kwargs or {})), label, summary,
+                           tuple(requires), harness_only)
+    return PRESETS[name]
+
+
+DEPRECATED: dict[str, str] = {
+    "pid_translational": "pid",
+    "pid_fast": "pid/fast",
+    "pid_rate_limited": "pid/fast-rate-limited",
+    "mpc_fast": "mpc/fast",
+    "mpc_fast_rate_limited": "mpc/fast-rate-limited",
+    "mpc_paper": "mpc/paper",
+    "rnn_mpc_fast": "rnn_mpc/fast",
+    "rnn_mpc_paper": "rnn_mpc/paper",
+    "oracle_mpc": "mpc/oracle",
+    "rnn_mpc_identified": "rnn_mpc/identified",
+}
+"""Names of version 0.x -> their preset; they resolve with a warning until the next minor version.
+``pid`` itself changed meaning: it was the 4 Hz cascaded PID, now ``pid/paper``."""
+
+_PID, _MPC, _RL = "agents.pid:CascadedPID", "agents.mpc:HierarchicalMPC", "agents.rl:RLPolicy"
+_RATE_LIMITED = {"rate_limits": "table2"}
+
+register("pid", _PID, {"hierarchy": "builtin"}, label="PID",
+         summary="position PID over the env's built-in attitude loop")
+register("pid/fast", _PID, {"hierarchy": "fast"}, label="PID (20 Hz attitude)",
+         summary="position PID 4 Hz over its own attitude PID at 20 Hz")
+register("pid/fast-rate-limited", _PID, {"hierarchy": "fast", "gains": "fast_rate_limited"},
+         label="PID (20 Hz attitude, rate-limited)",
+         summary="pid/fast with the rate setpoint clamped to Table 2's 1 rad/s")
+register("pid/paper", _PID, {"hierarchy": "paper"}, label="PID (both 4 Hz)",
+         summary="cascaded PID, both loops at the paper's 4 Hz")
+register("mpc", _MPC, {"hierarchy": "builtin"}, label="MPC (nominal model)",
+         summary="translational DE-MPC (nominal model) over the env's built-in attitude loop")
+register("mpc/fast", _MPC, {"hierarchy": "fast"}, label="MPC (20 Hz rotational MPC)",
+         summary="translational DE-MPC 4 Hz over a rotational DE-MPC at 20 Hz (nominal model)")
+register("mpc/fast-rate-limited", _MPC, {"hierarchy": "fast", **_RATE_LIMITED},
+         label="MPC (20 Hz rotational MPC, Table 2 rates)",
+         summary="mpc/fast whose rotational MPC also penalizes Euler rates beyond Table 2")
+register("mpc/paper", _MPC, {"hierarchy": "paper"}, label="MPC (paper: both 4 Hz)",
+         summary="the paper's literal hierarchy: both DE-MPCs at 4 Hz (nominal model)")
+register("rnn_mpc", _MPC, {"hierarchy": "builtin", "predictor": "rnn"}, label="RNN-DE-MPC",
+         summary="translational RNN-DE-MPC (shipped RNN) over the env's built-in attitude loop")
+register("rnn_mpc/fast", _MPC, {"hierarchy": "fast", "predictor": "rnn"}, label="RNN-DE-MPC (20 Hz rotational MPC)",
+         summary="RNN-DE-MPC 4 Hz over a rotational RNN-DE-MPC at 20 Hz")
+register("rnn_mpc/paper", _MPC, {"hierarchy": "paper", "predictor": "rnn"}, label="RNN-DE-MPC (paper: both 4 Hz)",
+         summary="the paper's RNN-DE-MPC: both loops at 4 Hz")
+register("ppo", _RL, {}, label="PPO", summary="the shipped SB3 PPO policy, shared by all quads, over the built-in loop",
+         requires=("stable_baselines3",))
+register("mpc/oracle", "agents.lab.oracle:OracleMPC", {}, harness_only=True,
+         label="oracle MPC (true plant + mean wind; reference, harness only)",
+         summary="the MPC with the plant's true model: what a perfect learned model could reach")
+register("rnn_mpc/identified", "agents.lab.identified:IdentifiedRNNMPC", {}, harness_only=True,
+         label="RNN-DE-MPC identified on this plant (reference, harness only)",
+         summary="the shipped identification recipe run on the episode's own plant, then RNN-DE-MPC")
+
+
+def _load_object(entry_point: str) -> Any:
+    module, _, attr = entry_point.partition(":")
+    obj = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _entry_points() -> dict[str, str]:
+    return {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+class PolicySpecError(ValueError):
+    """A policy spec that names nothing loadable; the message is one line."""
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A resolved policy spec (see the module docstring): what to build, picklable.
+
+    ``kind``: ``"preset"``, ``"object"`` (module:attr or an entry point) or ``"sb3"``; ``target``:
+    the entry point, or the zip's absolute path; ``kwargs``: the preset's keywords updated by the
+    caller's."""
+
+    name: str
+    kind: str
+    target: str
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    label: str = ""
+    harness_only: bool = False
+    obj: Any = field(default=None, compare=False, repr=False)
+    """The class or factory itself when given as an object (a lambda does not pickle: serial only)."""
+
+    @property
+    def id(self) -> str:
+        """What identifies the policy in stored settings: the preset name, ``module:attr`` or ``sb3:<abs path>``."""
+        return {"preset": self.name, "object": self.target, "sb3": f"{SB3_PREFIX}{self.target}"}[self.kind]
+
+    def with_kwargs(self, **kwargs: Any) -> PolicySpec:
+        """The same spec with more constructor keywords."""
+        return dataclasses.replace(self, kwargs={**self.kwargs, **kwargs})
+
+    def resolved(self) -> PolicySpec:
+        """The spec with its keywords in the factory's canonical, validated form (``resolve_kwargs``,
+        e.g. the MPC's settings as one ``MPCConfig``): resolved here once, not again per episode."""
+        canon = getattr(self.factory(), "resolve_kwargs", None)
+        return self if canon is None else dataclasses.replace(self, kwargs=dict(canon(**self.kwargs)))
+
+    def factory(self) -> Callable[..., Any]:
+        """The class or factory ``(public_config, **kwargs) -> Policy`` (imported now; ``ImportError`` or
+        ``AttributeError`` when its module or attribute is not there)."""
+        if self.obj is not None:
+            return self.obj
+        if self.kind == "sb3":
+            from .rl import SB3ZipPolicy
+
+            return SB3ZipPolicy.from_zip(self.target)
+        return _load_object(self.target)  # ImportError / AttributeError: a module that is not there
+
+    def env_overrides(self, **kwargs: Any) -> dict[str, Any]:
+        """The env fields this policy (with more constructor ``kwargs``) needs: its factory's
+        ``env_overrides``."""
+        need = getattr(self.factory(), "env_overrides", None)
+        return dict(need(**{**self.kwargs, **kwargs})) if need is not None else {}
+
+    def loops(self, **kwargs: Any) -> str:
+        """One line of its loops and rates (its factory's ``loops``)."""
+        loops = getattr(self.factory(), "loops", None)
+        return loops(**{**self.kwargs, **kwargs}) if loops is not None else "user policy (loops not declared)"
+
+    def __call__(self, public_config, **kwargs: Any):
+        """``build`` with more constructor ``kwargs``: a spec acts like the policy class it names."""
+        return self.with_kwargs(**kwargs).build(public_config)
+
+    def build(self, public_config, plant=None):
+        """The policy for an env's ``public_config``; a harness-only reference also gets ``plant``
+        (the env's full ``EnvConfig``)."""
+        factory = self.factory()
+        kwargs = dict(self.kwargs)
+        if getattr(factory, "harness_plant", False):
+            kwargs["plant"] = plant
+        return factory(public_config, **kwargs)
+
+    def file_stem(self) -> str:
+        """This spec's name as a file-name part (``file_stem``)."""
+        return file_stem(self.name)
+
+
+def file_stem(name: str) -> str:
+    """A policy name as a file-name part: ``/`` -> ``+``, every other character but letters, digits, ``_``
+    and ``-`` -> ``_`` (``mpc/fast`` -> ``mpc+fast``); results files are ``<policy>@<scenario>...``, and
+    neither part contains ``@``."""
+    return "".join(c if c.isalnum() or c in "-_+" else "_" for c in name.replace("/", "+"))
+
+
+_WARNED: set[str] = set()
+
+
+def resolve(spec: Any, **kwargs: Any) -> PolicySpec:
+    """The ``PolicySpec`` of ``spec`` (a ``PolicySpec``, a spec string, a policy class or factory
+    object) with constructor ``kwargs``; ``PolicySpecError`` (one line) when it names nothing."""
+    if isinstance(spec, PolicySpec):
+        return spec.with_kwargs(**kwargs) if kwargs else spec
+    if not isinstance(spec, str):
+        if not callable(spec):
+            raise PolicySpecError(f"a policy is a spec string, a Policy class or a factory, got {spec!r}")
+        target = f"{spec.__module__}:{getattr(spec, '__qualname__', type(spec).__qualname__)}"
+        name = getattr(spec, "name", None) if isinstance(getattr(spec, "name", None), str) else None
+        name = name or getattr(spec, "__name__", type(spec).__name__)
+        return PolicySpec(name, "object", target, dict(kwargs), name, obj=spec)
+    text = spec.strip()
+    if text in DEPRECATED:
+        new = DEPRECATED[text]
+        if text not in _WARNED:
+            _WARNED.add(text)
+            warnings.warn(f"policy name {text!r} is deprecated and goes in the next minor version; use {new!r}",
+                          FutureWarning, stacklevel=2)
+        text = new
+    if text in PRESETS:
+        p = PRESETS[text]
+        return PolicySpec(p.name, "preset", p.entry_point, {**p.kwargs, **kwargs}, p.label,
+                          p.harness_only)
+    if text.startswith(SB3_PREFIX):
+        path = Path(text[len(SB3_PREFIX):]).expanduser()
+        if path.suffix != ".zip" or not path.is_file():
+            raise PolicySpecError(f"{text}: no stable-baselines3 model zip at {path}")
+        return PolicySpec(text, "sb3", str(path.resolve()), dict(kwargs), f"SB3 {path.name}")
+    points = _entry_points()
+    if text in points:
+        return PolicySpec(text, "object", points[text], dict(kwargs), text)
+    if ":" in text:
+        out = PolicySpec(text, "object", text, dict(kwargs), text)
+        try:
+            out.factory()  # fails here, with the reason, rather than in a worker
+        except (ImportError, AttributeError) as e:
+            raise PolicySpecError(f"policy {text!r} cannot be loaded: {type(e).__name__}: {e}") from None
+        return out
+    installed = f", or an installed entry point ({', '.join(points)})" if points else ""
+    raise PolicySpecError(f"unknown policy {text!r}; valid: {', '.join(PRESETS)}, 'package.module:attr', "
+                          f"'sb3:PATH.zip'{installed}")
+
+
+def policy_class(spec: Any) -> Any:
+    """The class or factory a policy spec names."""
+    return resolve(spec).factory()
+
+
+def make_policy(spec: Any, config, **kwargs: Any):
+    """The policy of a spec (a preset name, ``module:attr``, ``sb3:PATH.zip``...) for an env's
+    ``public_config``, with constructor ``kwargs`` over the preset's."""
+    return resolve(spec, **kwargs).build(config)
+
+
+def env_config(policy: Any, scenario: str = "paper", **overrides: Any):
+    """The ``EnvConfig`` of ``scenario`` with ``overrides`` and what ``policy`` (a spec or
+    ``PolicySpec``) needs; ``ValueError`` for an unknown scenario or an override that contradicts
+    the policy's needs."""
+    return config_with_needs(scenario, overrides, resolve(policy).env_overrides())
+
+
+def config_with_needs(scenario: str, overrides: Mapping[str, Any], needs: Mapping[str, Any]):
+    """``make_config(scenario, **overrides, **needs)``; ``ValueError`` for an unknown scenario or an
+    override that contradicts a need."""
+    from quad_formation_env.config import SCENARIOS, make_config
+
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; valid: {sorted(SCENARIOS)}")
+    clash = {k for k in set(overrides) & set(needs) if overrides[k] != needs[k]}
+    if clash:
+        raise ValueError(f"overrides {sorted(clash)} conflict with what the policy needs: "
+                         f"{ {k: needs[k] for k in sorted(clash)} }")
+    return make_config(scenario, **{**overrides, **needs})
+
+
+def make_env(policy: Any, scenario: str = "paper", **overrides: Any):
+    """The PettingZoo env of ``scenario`` configured for ``policy`` (a spec: ``"mpc/fast"``,
+    ``"pkg.mod:MyPolicy"``, ``"sb3:model.zip"``...), with ``make_config`` ``overrides``.
+
+    Example: ``env = agents.make_env("mpc/fast"); policy = agents.make_policy("mpc/fast",
+    env.public_config)``."""
+    from quad_formation_env.parallel_env import QuadFormationParallelEnv
+
+    return QuadFormationParallelEnv(config=env_config(policy, scenario, **overrides))
+
+
+def public_presets() -> list[Preset]:
+    """The shipped controllers (no harness-only references), in table order."""
+    return [p for p in PRESETS.values() if not p.harness_only]
+
+
+__all__ = ["DEPRECATED", "ENTRY_POINT_GROUP", "PRESETS", "PolicySpec", "PolicySpecError", "Preset", "config_with_needs",
+           "env_config", "file_stem", "make_env", "make_policy", "policy_class", "public_presets", "register",
+           "resolve"]
