@@ -118,8 +118,7 @@ register("rnn_mpc/fast", _MPC, {"hierarchy": "fast", "predictor": "rnn"}, label=
          summary="RNN-DE-MPC 4 Hz over a rotational RNN-DE-MPC at 20 Hz")
 register("rnn_mpc/paper", _MPC, {"hierarchy": "paper", "predictor": "rnn"}, label="RNN-DE-MPC (paper: both 4 Hz)",
          summary="the paper's RNN-DE-MPC: both loops at 4 Hz")
-register("ppo", _RL, {}, label="PPO", summary="the shipped SB3 PPO policy, shared by all quads, over the built-in loop",
-         requires=("stable_baselines3",))
+register("ppo", _RL, {}, label="PPO", summary="the shipped SB3 PPO policy, shared by all quads, over the built-in loop")
 register("mpc/oracle", "agents.lab.oracle:OracleMPC", {}, harness_only=True,
          label="oracle MPC (true plant + mean wind; reference, harness only)",
          summary="the MPC with the plant's true model: what a perfect learned model could reach")

@@ -28,7 +28,7 @@ from .parallel_env import QuadFormationParallelEnv  # noqa: E402
 from .params import Disturbance, Limits, PlantEffects, QuadParams  # noqa: E402
 from .rewards import CRASH_REASONS, INFO_REWARD_KEYS  # noqa: E402
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 __all__ = [
     "ANY_N_SCENARIOS", "CRASH_REASONS", "INFO_REWARD_KEYS", "SCENARIOS",

@@ -3,7 +3,7 @@
 ``COMMANDS`` is the explicit command table, in help order: one ``Subcommand(name, help,
 add_arguments, run)`` row per command, taken from the command-group modules
 (``evaluate``: evaluate, generate-data, render; ``rl``: train-rl; ``rnn``: train-rnn,
-predict-report; ``compare``: compare, sweep, generalize). Nothing registers itself at
+predict-report; ``compare``: compare, sweep, generalize; ``policies``: policies). Nothing registers itself at
 import. To add a command, write ``add_arguments(parser)`` (every option with a help text)
 and ``run(args) -> exit code`` in a group module, add its row to that module's ``COMMANDS``
 and the group to the table below. Shared option groups live in ``agents.cli.options``.
@@ -24,17 +24,19 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 from agents.lab import interrupts, manifest
 
-from . import compare, evaluate, rl, rnn
+from . import compare, evaluate, policies, rl, rnn
 from .options import LoadError, OneLineParser, Subcommand, UsageError, check_output, parse_seeds, require_extra
 
 __all__ = ["COMMANDS", "LoadError", "Subcommand", "UsageError", "build_parser", "main", "parse_seeds"]
 
-COMMANDS: tuple[Subcommand, ...] = (*evaluate.COMMANDS, *rl.COMMANDS, *rnn.COMMANDS, *compare.COMMANDS)
+COMMANDS: tuple[Subcommand, ...] = (*evaluate.COMMANDS, *rl.COMMANDS, *rnn.COMMANDS, *compare.COMMANDS,
+                                    *policies.COMMANDS)
 """The subcommands of ``quad-formation``, in help order."""
 
 
@@ -65,6 +67,18 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Subcommand] | Non
 
 
 def _main(argv: list[str], commands: Sequence[Subcommand] | None) -> int:
+    with warnings.catch_warnings():  # restores showwarning after the command
+        warnings.showwarning = _warning_line
+        return _run_command(argv, commands)
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning (e.g. a deprecated policy name) as one line on stderr."""
+    print(f"quad-formation: warning: {_one_line(message) if isinstance(message, Warning) else message}",
+          file=sys.stderr)
+
+
+def _run_command(argv: list[str], commands: Sequence[Subcommand] | None) -> int:
     parser = build_parser(commands)
     args = parser.parse_args(argv)
     args._command_line = shlex.join(["quad-formation", *argv])

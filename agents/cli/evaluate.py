@@ -50,8 +50,9 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     if args.plot_seed is not None and args.plot_seed not in args.seeds:
         raise UsageError(f"--plot-seed {args.plot_seed} is not among --seeds {args.seeds}")
     with executor_from_args(args) as executor:
-        result = evaluate(condition.policy, args.scenario, args.seeds, overrides, record=True,
-                          progress=not args.quiet, out_dir=args.out, executor=executor, resume=args.resume, log=print)
+        result = evaluate(args.policy, args.scenario, args.seeds, overrides, record=True, progress=not args.quiet,
+                          policy_kwargs=kwargs, out_dir=args.out, executor=executor, resume=args.resume, log=print,
+                          condition=condition)
     table = result.table()
     print(table)
     stem = run_stem(result.policy, args.scenario)

@@ -135,6 +135,7 @@ def evaluate(
     executor: Any = None,
     resume: bool = True,
     log: Callable[[str], None] | None = None,
+    condition: Any = None,
 ) -> EvaluationResult:
     """Evaluate ``policy`` on ``scenario`` for each seed (see the module docstring).
 
@@ -157,6 +158,8 @@ def evaluate(
         resume: with ``out_dir``, read episodes already in ``out_dir/episodes`` with the same
             settings instead of flying them again.
         log: gets one line when episodes are resumed from disk.
+        condition: the ``episodes.Condition`` of these arguments when the caller resolved it already
+            (the CLI): it is used as it is, not resolved again.
 
     Episodes that fail (the policy raised, or its worker died twice) are listed in
     ``EvaluationResult.failed`` and left out of the summary; if every one fails, ``RuntimeError``.
@@ -169,7 +172,8 @@ def evaluate(
         raise ValueError("evaluate needs at least one seed")
     if out_dir is not None and not record:
         raise ValueError("saving to out_dir needs record=True")
-    first = EpisodeTask(policy, scenario, seeds[0], dict(overrides or {}), dict(policy_kwargs or {}), record)
+    first = EpisodeTask(policy, scenario, seeds[0], dict(overrides or {}), dict(policy_kwargs or {}), record,
+                        condition=condition)
     cond = first.condition  # resolved once: bad names and conflicts raise here
     name = cond.policy.name
     tasks = [first.with_seed(s) for s in seeds]
