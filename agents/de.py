@@ -416,7 +416,7 @@ def minimize(
             may also offer ``evolve(state: DEState, generations) -> generations run``: the
             whole loop below in compiled code (``trials_nb``, its own cost, ``select_nb``, until
             ``select_nb`` says converged), which must return exactly what the loop returns
-            (``agents.mpc_cost.SubsystemCost`` does for the nominal model).
+            (``agents.mpc.cost.SubsystemCost`` does for the nominal model).
         low, high: box bounds, ``(D,)`` (shared) or ``(n_problems, D)``; finite, ``low < high``.
         rng: the only source of randomness (``n_problems`` uint64 draws per call).
         config: algorithm settings, see :class:`DEConfig`.

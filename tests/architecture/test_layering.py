@@ -89,7 +89,7 @@ def test_the_walk_sees_the_packages():
     graph = import_graph(modules())
     assert {"quad_formation_env.core", "agents.mpc", "agents.lab.evaluation", "agents.cli.options"} <= set(graph)
     assert "agents.base" in graph["agents.pid"]
-    assert "quad_formation_env.dynamics" in graph["agents.mpc"]
+    assert "quad_formation_env.dynamics" in graph["agents.mpc.policy"]
 
 
 def test_no_upward_import():

@@ -8,10 +8,10 @@ import functools
 import pytest
 
 import quad_formation_env.config as env_config
-from agents import mpc_settings
 from agents.cli import main as cli_main
 from agents.lab.evaluation import evaluate
 from agents.mpc import HierarchicalMPC
+from agents.mpc import settings as mpc_settings
 
 
 @pytest.fixture

@@ -10,8 +10,8 @@ import pytest
 import agents.mpc as mpc_mod
 from agents import de
 from agents.mpc import MPCConfig, move_scale
-from agents.mpc_cost import SubsystemCost, settings_vector
-from agents.mpc_settings import hierarchy_config, lqr_terminal, tilt_lag_weight
+from agents.mpc.cost import SubsystemCost, settings_vector
+from agents.mpc.settings import hierarchy_config, lqr_terminal, tilt_lag_weight
 from agents.predictors import NominalPredictor
 from agents.presets import resolve
 from quad_formation_env.config import make_config
@@ -254,7 +254,7 @@ def test_tilt_lag_input_timing(config, mode, expected):
     """Period j's input: none = u(k+j); delay = the tilt at the period's start (measured for j = 0);
     trapezoid = the mean of the tilts at start and end; in general (1 - c1) start + c1 u(k+j), the
     blend the LQR terminal cost assumes. U1 is never delayed; inputs held after H_u."""
-    from agents.mpc_cost import decode
+    from agents.mpc.cost import decode
 
     c1 = tilt_lag_weight(config, MPCConfig(tilt_lag=mode), T)
     w = settings_vector(3, 2, (1, 1, 1), (1, 1, 1), (1, 1, 1), (0, 0, 0), 0.5, 1, 1, 1, 1e5, 1e5, 1, 50, 2.0, False,

@@ -32,7 +32,7 @@ Input timing (:func:`period_input`). Period ``j`` (``j = 0..H_p-1``, from ``k + 
 tilt the rotational loop reaches *at* ``k + j + 1``, and period ``j`` is fed
 ``(1 - c1) t_start + c1 u(k+j)``, ``t_start`` the tilt at its start (the measured one, ``lag (P, 3)``
 entries 1, 2, for period 0): "delay" ``c1 = 0``, "trapezoid" 1/2, "step_response" the attitude
-loop's period-mean step response (``mpc_settings.tilt_lag_weight``). ``U1`` acts at once.
+loop's period-mean step response (``settings.tilt_lag_weight``). ``U1`` acts at once.
 
 Two kernels: :func:`fused_cost` integrates the nominal model inline with
 ``dynamics.subsystem_rk4_nb`` (the fast path); :func:`prediction_cost` takes states
@@ -56,10 +56,10 @@ from quad_formation_env import dynamics
 from quad_formation_env.jit import JIT, LEAF
 from quad_formation_env.state import wrap_angle_nb
 
-from .de import select_nb, trials_nb
+from ..de import select_nb, trials_nb
 
 if (dynamics.TRANSLATIONAL_KIND, dynamics.ROTATIONAL_KIND) != (0, 1):  # fused_cost's literal call sites
-    raise ImportError("agents.mpc_cost expects dynamics.TRANSLATIONAL_KIND == 0 and ROTATIONAL_KIND == 1")
+    raise ImportError("agents.mpc.cost expects dynamics.TRANSLATIONAL_KIND == 0 and ROTATIONAL_KIND == 1")
 
 (W_HP, W_HU, W_RHO, W_MU, W_LAM, W_ALPHA, W_S, W_SIGMA, W_DSAFE, W_DCOM, W_TILT, W_WRAP, W_XLIM, W_DULIM,
  W_LAG) = range(15)

@@ -1,78 +1,4 @@
-"""Hierarchical MPC with adaptive DE (paper sections 3 and 5, Table 3; DESIGN section 7).
-
-The multi-rate hierarchy (``agents.mpc_settings``: ``MPCConfig.inner_loop``, ``HIERARCHIES``):
-
-1. **Translational DE-MPC** at f_s = 4 Hz (``translational_hz``; eqs. 11a, 13, 16): decision
-   ``U^zeta = [u(k), u(k+1)]``, ``u = [U1, u_x, u_y]`` (H_u = 2, held over the rest of H_p = 3);
-   the predicted positions track the references ``r_i(k+j)`` read from the observation's preview
-   (the leader: its trajectory; followers: the leader's position plus offset, Remark 1).
-2. The inner loop closes the rotational subsystem:
-
-   - ``inner_loop="builtin"`` (default, hierarchy "builtin"): the env's built-in attitude loop at
-     the physics rate (``translational`` action mode); the MPC outputs ``[U1, u_x, u_y]``.
-   - ``inner_loop="mpc"``: ``phi_r, theta_r`` from eq. (1) inverted with ``psi_r``
-     (``dynamics.tilt_from_translational``) for the planned tilts; a **rotational DE-MPC**
-     (eqs. 12a, 15) at ``rotational_hz`` (hierarchy "fast": 20 Hz, H_p 3, H_u 2, NP 20, NC 15, Q^eta 1.25 I,
-     warm started every period) tracks them with ``[U2, U3, U4]``. The env runs at that rate;
-     the translational MPC solves every ``rotational_hz / translational_hz`` steps and its ``U1``
-     is held over its period. The reference of rotational step ``j`` (time ``t + j T_eta``) is the
-     tilt planned for the translational period it falls in (``u(k)`` up to ``t_{k+1}``, then
-     ``u(k+1)``): under the default "delay" tilt-lag model the translational MPC expects the tilt
-     ``u(k)`` to be reached at ``k+1``. Hierarchy "paper" is the paper's literal scheme: both MPCs
-     at 4 Hz with Table 3's budget and horizons (the first release).
-
-The per-subsystem solver (DE call, warm start eq. 35, feedback compensation eq. 10) is
-``agents.mpc_solver.SubsystemMPC``; the cost and its compiled kernels are ``agents.mpc_cost``
-(eqs. 11a-16, S(a) of eq. 14); the prediction model is any ``agents.predictors.Predictor``
-(default: the nominal physics at each subsystem's period).
-
-Feedback compensation (eq. 10, E = I): per subsystem we keep the model's prediction
-``y_m(k | k-1)`` of the current output made at that MPC's last solve for the applied input; the
-error ``y(k) - y_m(k | k-1)`` is added to every predicted output of the horizon.
-
-Neighbours (eq. 16): each agent knows only its observation. A neighbour in range
-(``neighbor_mask``) is extrapolated at constant velocity from its observed relative
-position and velocity: ``p_r(k+j) = p_i + dp + (v_i + dv) j T``; it enters the collision
-term, and the communication term when it is a neighbour in the formation's communication
-graph. A graph neighbour beyond ``D_com`` (masked) is held at its last observed position for the
-communication term only; one never seen is ignored.
-
-Infeasibility. The DE box is the input set (so the input penalties vanish; the tilt disc
-is enforced by projection); a solve is *infeasible* for an agent when its best candidate
-still violates a state, move or distance constraint by more than ``feasibility_tol``
-(penalty > ``s tol^2``) or has a non-finite cost. Then ``MPCConfig.fallback`` applies:
-``"hover"`` (default: translational ``[m g, 0, 0]``; rotational a PD attitude law with both
-sampled poles at 0.3 of the rotational period towards the attitude reference, which damps the
-rates), ``"previous"`` (the last applied input) or ``"best"`` (the least violating candidate), and
-``diagnostics["infeasible"]`` flags the agent and subsystem.
-
-Deviations from Table 3 / the paper's literal scheme (``MPCConfig`` fields; the literal cost is
-``tilt_lag="none", q_velocity=q_rate=(0, 0, 0), terminal_scale=0,
-du_scale_translational=du_scale_rotational=(1, 1, 1)``):
-
-- *Multi-rate hierarchy* (default "builtin", or "fast"): the paper runs both loops at 4 Hz;
-  measured (control review): the 4 Hz rotational DE-MPC realizes ~40 % of a commanded tilt change
-  per period and alone puts the MPC behind a PID. The translational MPC keeps f_s, H_p and H_u.
-- *Rate limits* (``rate_limits="angles"``): eqs. (12b)/(15) constrain the angles only; the first
-  release also penalized Table 2's rates (``"table2"``, kept as an option and in "paper").
-- *Terminal cost* (``terminal_scale = 0.3``): LQR cost-to-go of the final translational error,
-  eq. (33e) relaxed (``mpc_settings.lqr_terminal``): without it the cost is knife-edge in
-  ``q_velocity`` and ``rho``.
-- *Move units* (``du_scale_*``). With R = I on raw inputs a 10 N m torque move costs as much as a
-  3 rad attitude error: the rotational MPC barely moves. Default: moves measured by the output
-  change they cause in one period of their MPC (``move_scale``); Q = R = I, rho = 0.5 unchanged.
-- *Tilt lag* (``tilt_lag``): the translational model feeds period ``j`` a blend of the tilt at
-  its start (period 0: the measured tilt, eq. 1 of the observed attitude) and the tilt planned for
-  it: over the built-in loop by that loop's step response ("step_response"), over the 20 Hz
-  rotational MPC the mean ("trapezoid"), in the paper hierarchy the start ("delay"). Assuming the
-  tilt at once makes the 4 Hz hierarchy a deadbeat loop with an actuator delay, which is unstable.
-- *Velocity and rate terms* (``q_velocity = 0.3``, ``q_rate = 0.02``): tracking the reference
-  velocity damps the 3-step position loop under the section 7.2 noise; a small rate weight
-  damps the rotational MPC.
-- ``max_tilt_rad = 0.6`` bounds the commanded tilt (Table 2 only bounds the angles by pi/2).
-
-Outputs are always finite, float32, inside the env's action space.
-"""
+"""The hierarchical DE-MPC policy (``HierarchicalMPC``); the package docstring describes the method."""
 
 from __future__ import annotations
 
@@ -91,14 +17,12 @@ from quad_formation_env.observations import ObservationLayout, neighbor_indices
 from quad_formation_env.params import AttitudeGains
 from quad_formation_env.state import ATTITUDE, POSITION, ROTATIONAL, TRANSLATIONAL, VELOCITY
 
-from . import de  # noqa: F401 -- tests patch agents.mpc.de.minimize
-from .base import PolicyBase
-from .mpc_cost import settings_vector
-from .mpc_settings import (
-    FALLBACKS,
-    HIERARCHIES,
+from .. import de  # noqa: F401 -- tests patch agents.mpc.de.minimize
+from ..base import PolicyBase
+from ..predictors import NominalPredictor, Predictor
+from .cost import settings_vector
+from .settings import (
     MPC_SETTINGS,
-    TILT_LAGS,
     MPCConfig,
     limits_pair,
     lqr_terminal,
@@ -106,8 +30,7 @@ from .mpc_settings import (
     resolve_settings,
     tilt_lag_weight,
 )
-from .mpc_solver import ROT, TRANS, SubsystemMPC
-from .predictors import NominalPredictor, Predictor
+from .solver import ROT, TRANS, SubsystemMPC
 
 NOT_SETTINGS = ("predictor", "weights_dir", "adapt", "adapt_config", "plant")
 """Constructor keywords of the MPC policies (this module's, ``agents.rnn_mpc``'s, the harness oracle's)
@@ -167,7 +90,7 @@ class HierarchicalMPC(PolicyBase):
         if name != "rnn" and (weights_dir is not None or adapt is not None or adapt_config is not None):
             raise ValueError("weights_dir, adapt and adapt_config configure predictor='rnn'")
         if name == "rnn":
-            from .rnn_mpc import ADAPT_DEFAULT, RNNPredictor
+            from ..rnn_mpc import ADAPT_DEFAULT, RNNPredictor
 
             predictor = RNNPredictor.from_dir(config, weights_dir, ADAPT_DEFAULT if adapt is None else bool(adapt),
                                               adapt_config, periods=self.periods)
@@ -474,4 +397,4 @@ class HierarchicalMPC(PolicyBase):
         return np.stack([phi, theta, psi], axis=-1)
 
 
-__all__ = ["MPCConfig", "HierarchicalMPC", "FALLBACKS", "TILT_LAGS", "HIERARCHIES", "PREDICTORS", "move_scale"]
+__all__ = ["HierarchicalMPC", "NOT_SETTINGS", "PREDICTORS"]

@@ -29,7 +29,7 @@ import numpy as np
 
 from quad_formation_env.config import PublicConfig
 
-from . import de
+from .. import de
 
 INNER_LOOPS = ("builtin", "mpc")
 RATE_LIMITS = ("angles", "table2")
@@ -38,7 +38,7 @@ FALLBACKS = ("hover", "previous", "best")
 TILT_LAGS = ("none", "delay", "trapezoid", "step_response")
 TILT_LAG_WEIGHTS = {"none": 1.0, "delay": 0.0, "trapezoid": 0.5}
 """``c1`` of the fixed tilt lags: period ``j``'s tilt is ``(1 - c1) t_start + c1 u(k+j)``, ``t_start`` the tilt at
-its start (measured for ``j = 0``, else ``u(k+j-1)``; ``mpc_cost.period_input``, ``lqr_terminal``). The
+its start (measured for ``j = 0``, else ``u(k+j-1)``; ``cost.period_input``, ``lqr_terminal``). The
 ``"step_response"`` weight depends on the attitude loop: :func:`tilt_lag_weight`."""
 
 

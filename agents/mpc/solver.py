@@ -5,7 +5,7 @@ next, per agent: the input applied last (``u_prev``, for the move term), the pre
 (warm start, eq. 35: shifted by one period, last input repeated, plus "hold the applied input"),
 and the model's prediction of the current output (feedback compensation, eq. 10). ``solve`` makes
 one batched ``agents.de.minimize`` call for all live agents' problems, ``(n_agents, NP, 3 H_u)``,
-with the compiled cost of ``agents.mpc_cost``. The translational MPC (eqs. 11, 13, 16) and the
+with the compiled cost of ``agents.mpc.cost``. The translational MPC (eqs. 11, 13, 16) and the
 rotational one (eqs. 12, 15) differ only in their settings vector, limits and period.
 """
 
@@ -16,8 +16,8 @@ import numpy as np
 from quad_formation_env.dynamics import Subsystem
 from quad_formation_env.state import SUB_OUTPUT, wrap_angle
 
-from . import de
-from .mpc_cost import SubsystemCost
+from .. import de
+from .cost import SubsystemCost
 
 TRANS, ROT = Subsystem.TRANSLATIONAL, Subsystem.ROTATIONAL
 
@@ -33,7 +33,7 @@ class SubsystemMPC:
         period_s: this MPC's sampling period [s] (each planned input is held that long).
         horizon, control_horizon: H_p, H_u in periods of ``period_s``.
         de_config: DE settings of each solve.
-        w: settings vector (``mpc_cost.settings_vector``); ``xlim``, ``ulim``, ``dulim`` limits.
+        w: settings vector (``cost.settings_vector``); ``xlim``, ``ulim``, ``dulim`` limits.
         box: ``(low (3,), high (3,))`` DE bounds of one input.
         compensation: ``(3,)`` diagonal of E (eq. 10).
         infeasible_penalty: a best candidate whose penalty exceeds this is infeasible.
