@@ -17,7 +17,7 @@ A **policy spec** (``resolve(spec)``) is one of
 - the name of an entry point in the group ``quad_formation.policies`` (a third-party package
   declares ``[project.entry-points."quad_formation.policies"] mine = "pkg.mod:MyPolicy"``);
 - ``"sb3:PATH.zip"``: a stable-baselines3 model (PPO, A2C, SAC, TD3) trained on the project's
-  Gymnasium ids or its swarm adapter (``agents.rl.SB3ZipPolicy``).
+  Gymnasium ids or its swarm adapter (``agents.sb3_zip.SB3ZipPolicy``).
 
 The resolved ``PolicySpec`` is frozen and picklable: it carries the spec text and keywords, and
 workers import what it names themselves.
@@ -181,7 +181,7 @@ class PolicySpec:
         if self.obj is not None:
             return self.obj
         if self.kind == "sb3":
-            from .rl import SB3ZipPolicy
+            from .sb3_zip import SB3ZipPolicy
 
             return SB3ZipPolicy.from_zip(self.target)
         return _load_object(self.target)  # ImportError / AttributeError: a module that is not there
