@@ -70,7 +70,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from quad_formation_env.jit import JIT, LEAF
+from quad_formation_env.jit import JIT, LEAF, inner
 
 __all__ = ["DEConfig", "DEResult", "DEState", "minimize", "trials_nb", "select_nb", "STRATEGIES", "LEARNING_PERIOD",
            "N_F_ZONES", "N_CR_ZONES"]
@@ -158,14 +158,14 @@ def _raw(s):
     return s, z ^ (z >> _S31)
 
 
-@njit(**LEAF)
+@inner
 def _uniform(s):
     """(new state, U[0, 1) double with 53 random bits)."""
     s, z = _raw(s)
     return s, np.int64(z >> _S11) * _INV_2_53
 
 
-@njit(**LEAF)
+@inner
 def _donor(s, n, e0, e1, e2, e3, e4):
     """(new state, uniform index in [0, n) different from e0..e4), by rejection; repeat an ``e`` for unused slots."""
     while True:
@@ -175,7 +175,7 @@ def _donor(s, n, e0, e1, e2, e3, e4):
             return s, r
 
 
-@njit(**LEAF)
+@inner
 def _roulette(s, cum, p):
     """(new state, arm drawn with probabilities proportional to the increments of ``cum[p] (K,)``)."""
     n_arms = cum.shape[1]
@@ -210,7 +210,7 @@ def _init_population(pop, low, high, state):
         state[p] = s
 
 
-@njit(**LEAF)
+@inner
 def _make_trials(pop, costs, low, high, cum_mut, cum_zone, adaptive, f_fixed, cr_fixed, state, trial, mut, zone):
     """Mutation (eq. 30 / pool) and recombination (eq. 31) into ``trial (P, NP, D)``.
 
@@ -268,7 +268,7 @@ def _make_trials(pop, costs, low, high, cum_mut, cum_zone, adaptive, f_fixed, cr
         state[p] = s
 
 
-@njit(**LEAF)
+@inner
 def _select(pop, costs, trial, trial_costs, mut, zone, win_mut, win_zone, slot, adaptive, elitism, tol,
             cum_mut, cum_zone, best_row, b_x):
     """Selection (eq. 32), elitism (Step 6), roulette update; returns True when ``tol`` is met everywhere.
@@ -321,7 +321,7 @@ def _select(pop, costs, trial, trial_costs, mut, zone, win_mut, win_zone, slot, 
     return converged
 
 
-@njit(**LEAF)
+@inner
 def _wheel(window, p, cum):
     """Cumulative roulette weights ``cum[p] (K,)`` from the (successes, tries) window ``window[:, p] (L, K, 2)``."""
     total = 0.0
@@ -361,14 +361,28 @@ class DEState(NamedTuple):
     tol: float
 
 
-@njit(**JIT)
+def new_state(pop: np.ndarray, costs: np.ndarray, low: np.ndarray, high: np.ndarray, rng_state: np.ndarray,
+              history: np.ndarray, config: DEConfig) -> DEState:
+    """The ``DEState`` of a run: the population and its costs, the box, the SplitMix64 states
+    ``(P,)`` uint64, the ``history`` rows and fresh roulette wheels (uniform) and windows."""
+    n_prob, n_pop = costs.shape
+    return DEState(
+        pop, costs, low, high, np.tile(np.arange(1.0, N_MUTATIONS + 1.0), (n_prob, 1)),
+        np.tile(np.arange(1.0, N_ZONES + 1.0), (n_prob, 1)),
+        np.zeros((LEARNING_PERIOD, n_prob, N_MUTATIONS, 2), dtype=np.int64),
+        np.zeros((LEARNING_PERIOD, n_prob, N_ZONES, 2), dtype=np.int64), np.zeros((n_prob, n_pop), dtype=np.int64),
+        np.zeros((n_prob, n_pop), dtype=np.int64), rng_state, history, config.strategy == "adaptive",
+        bool(config.elitism), float(config.f), float(config.cr), -np.inf if config.tol is None else float(config.tol))
+
+
+@njit(inline="always", **JIT)
 def trials_nb(st, trial):
     """Steps 4-5 of one generation: the trials ``trial (P, NP, D)`` of the population ``st.pop``."""
     _make_trials(st.pop, st.costs, st.low, st.high, st.cum_mut, st.cum_zone, st.adaptive, st.f, st.cr, st.rng,
                  trial, st.mut, st.zone)
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def select_nb(st, trial, trial_costs, g):
     """Steps 6-7 closing generation ``g`` (1-based) with the trials' costs; True: ``tol`` met everywhere."""
     return _select(st.pop, st.costs, trial, trial_costs, st.mut, st.zone, st.win_mut, st.win_zone,
@@ -462,13 +476,7 @@ def minimize(
     n_gen = int(config.generations)
     history = np.empty((n_gen + 1, n_prob))
     history[0] = costs.min(axis=1)
-    st = DEState(
-        pop, costs, low, high, np.tile(np.arange(1.0, N_MUTATIONS + 1.0), (n_prob, 1)),
-        np.tile(np.arange(1.0, N_ZONES + 1.0), (n_prob, 1)),
-        np.zeros((LEARNING_PERIOD, n_prob, N_MUTATIONS, 2), dtype=np.int64),
-        np.zeros((LEARNING_PERIOD, n_prob, N_ZONES, 2), dtype=np.int64), np.zeros((n_prob, n_pop), dtype=np.int64),
-        np.zeros((n_prob, n_pop), dtype=np.int64), state, history, config.strategy == "adaptive",
-        bool(config.elitism), float(config.f), float(config.cr), -np.inf if config.tol is None else float(config.tol))
+    st = new_state(pop, costs, low, high, state, history, config)
     evolve = getattr(cost, "evolve", None)
     if evolve is not None:
         g = int(evolve(st, n_gen))

@@ -5,6 +5,16 @@
                                                       # observation index table, 12-state order, infos
     python -m quad_formation_env check [--scenario paper]
                                                       # PettingZoo parallel_api_test + Gymnasium check_env
+    python -m quad_formation_env warmup [--groups env,mpc,...] [--workers N]
+                                                      # compile every kernel ahead of time
+
+``warmup`` compiles the numba kernels into numba's on-disk cache (``__pycache__`` next to the
+sources, or ``NUMBA_CACHE_DIR``) so that no later process compiles them: the simulator's
+(``env``), the vector env's parallel ones (``vector``) and, when the ``agents`` package is
+importable, the controllers' (``mpc``, ``rnn``, ``pid``, ``rl``); one line per group, then the
+total. Run it where the cache will be used (the same numba version, CPU and sources), e.g. as
+a step of a container image build or to fill a CI cache. ``--workers N`` compiles the groups in
+N processes (default: one per core).
 
 Bad arguments print one line and exit with code 2.
 """
@@ -12,10 +22,11 @@ Bad arguments print one line and exit with code 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
-from . import __version__
+from . import __version__, warmup
 from .config import ANY_N_SCENARIOS, SCENARIOS, make_config
 from .observations import ObservationLayout
 from .rewards import CRASH_REASONS, INFO_REWARD_KEYS
@@ -71,7 +82,7 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="The quad-formation environment: summary, layouts, conformance check.")
     p.add_argument("--version", action="version", version=f"quad-formation {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="{info,layout,check}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{info,layout,check,warmup}", parser_class=_Parser)
     sub.add_parser("info", help="version, scenarios, Gymnasium ids, spaces of the paper preset (default)")
     lay = sub.add_parser("layout", help="observation index table, 12-state order, info keys and crash codes")
     chk = sub.add_parser("check", help="run PettingZoo's parallel_api_test and Gymnasium's check_env")
@@ -81,7 +92,36 @@ def _parser() -> argparse.ArgumentParser:
     lay.add_argument("--n-quads", type=int, default=None, metavar="N",
                      help=f"team size (scenarios {', '.join(ANY_N_SCENARIOS)} take any N)")
     lay.add_argument("--preview-steps", type=int, default=None, metavar="H", help="reference preview length")
+    names = ", ".join(warmup.groups())
+    wu = sub.add_parser("warmup", help="compile every kernel ahead of time (container images, CI caches)",
+                        description="Compile the numba kernels into numba's on-disk cache, so that no later "
+                                    "process compiles them (run it where the cache is used: same numba version, "
+                                    f"CPU and sources). Groups here: {names}.")
+    wu.add_argument("--groups", type=_group_list, default=None, metavar="A,B",
+                    help=f"comma-separated groups (default: all of {names})")
+    wu.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="compile the groups in N processes (default: one per core; 1: in this process)")
+    wu.add_argument("--no-total", action="store_true", help=argparse.SUPPRESS)
     return p
+
+
+def _group_list(text: str) -> list[str]:
+    valid = warmup.groups()
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in valid]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown group {bad or text!r}; valid: {', '.join(valid)}")
+    return names
+
+
+def _warmup(args: argparse.Namespace) -> None:
+    names = list(warmup.groups()) if args.groups is None else args.groups
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    seconds = warmup.warm_up(names, workers, log=lambda line: print(line, flush=True))
+    if not args.no_total:
+        print(f"compiled {len(names)} groups ({', '.join(names)}) in {seconds:.1f} s", flush=True)
 
 
 def _info() -> None:
@@ -140,6 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _layout(args)
         elif args.command == "check":
             _check(args)
+        elif args.command == "warmup":
+            _warmup(args)
         else:
             _info()
     except (TypeError, ValueError) as e:

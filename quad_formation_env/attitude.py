@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from . import dynamics
-from .jit import JIT, LEAF
+from .jit import JIT, LEAF, inner
 from .params import P_ARM, P_IXX, P_IYY, P_IZZ, AttitudeGains, Limits, QuadParams, pack
 from .state import INPUT_DIM, PHI, PHIDOT, PSI, PSIDOT, STATE_DIM, THETA, THETADOT, wrap_angle_nb
 
@@ -39,13 +39,13 @@ def attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_hig
             min(max(a_psi * pn[P_IZZ], u_low[3]), u_high[3]))
 
 
-@njit(**LEAF)
+@inner
 def attitude_torques_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high, out):
     """PD torques for one quad: s (12,) state, pn packed nominal parameters; writes U2..U4 into out[1:4]."""
     out[1], out[2], out[3] = attitude_torques3_nb(s, ref_phi, ref_theta, ref_psi, gains, pn, u_low, u_high)
 
 
-@njit(**JIT)
+@inner
 def cap_tilt_nb(ux, uy, max_tilt):
     """Scale (u_x, u_y) so the commanded tilt stays within max_tilt."""
     norm = math.sqrt(ux * ux + uy * uy)
@@ -60,7 +60,8 @@ def _torque_kernel(states, att_ref, gains, p, u_low, u_high, out):
     u = np.empty(INPUT_DIM)
     for b in range(states.shape[0]):
         attitude_torques_nb(states[b], att_ref[b, 0], att_ref[b, 1], att_ref[b, 2], gains, p, u_low, u_high, u)
-        out[b] = u[1:4]
+        for j in range(3):  # not out[b] = u[1:4]: a slice assignment compiles numba's shape-error formatting
+            out[b, j] = u[1 + j]
 
 
 @njit(**LEAF)
@@ -70,7 +71,7 @@ def closed_loop_quad_nb(x, u_trans, psi_ref, gains, p, pn, u_low, u_high, wind, 
     as ``dynamics.zoh_quad_nb``; u_mean (4,) gets the mean applied [U1..U4]."""
     s = dynamics.load12_nb(x)
     ux, uy = cap_tilt_nb(u_trans[1], u_trans[2], gains[6])
-    ref_phi, ref_theta = dynamics.tilt_from_translational(ux, uy, psi_ref)
+    ref_phi, ref_theta = dynamics.tilt_from_translational_nb(ux, uy, psi_ref)
     u1 = u_trans[0]
     noisy = noise.shape[0] > 0
     m1 = m2 = m3 = m4 = 0.0
@@ -104,12 +105,22 @@ def attitude_torques(
 ) -> np.ndarray:
     """PD torques ``[U2, U3, U4] (..., 3)`` for ``state (..., 12)`` and ``(..., 3)`` references,
     scaled by the nominal inertia of ``params`` and clipped to ``limits``."""
-    state = np.asarray(state, dtype=np.float64)
-    batch = state.shape[:-1]
-    ref = np.ascontiguousarray(np.broadcast_to(attitude_ref_rad, batch + (3,)), dtype=np.float64).reshape(-1, 3)
-    out = np.empty((ref.shape[0], 3))
-    _torque_kernel(state.reshape(-1, STATE_DIM), ref, gains.vector(), pack(params), limits.u_low, limits.u_high, out)
-    return out.reshape(batch + (3,))
+    batch = np.shape(state)[:-1]
+    args = _torque_args(state, attitude_ref_rad, params, limits, gains)
+    _torque_kernel(*args)
+    return args[-1].reshape(batch + (3,))
+
+
+def _torque_args(state, attitude_ref_rad, params: QuadParams, limits: Limits, gains: AttitudeGains) -> tuple:
+    batch = np.shape(state)[:-1]
+    ref = dynamics.flat_batch(attitude_ref_rad, batch, 3)
+    return (dynamics.flat_batch(state, batch, STATE_DIM), ref, gains.vector(), pack(params),
+            dynamics.writable(limits.u_low), dynamics.writable(limits.u_high), np.empty((ref.shape[0], 3)))
+
+
+def torque_specs() -> list[tuple]:
+    """``[(dispatcher, args)]`` of ``attitude_torques``' kernel (``quad_formation_env.warmup``)."""
+    return [(_torque_kernel, _torque_args(np.zeros(STATE_DIM), np.zeros(3), QuadParams(), Limits(), DEFAULT_GAINS))]
 
 
 def step_translational(
@@ -137,11 +148,12 @@ def step_translational(
     w, nz = dynamics.flat_disturbances(batch, n_substeps, wind_mps, noise)
     n = len(w)
     ut = dynamics.flat_batch(u_translational, batch, 3)
-    psi = np.ascontiguousarray(np.broadcast_to(psi_ref_rad, batch), dtype=np.float64).reshape(n)
+    psi = dynamics.writable(psi_ref_rad, batch).reshape(n)
     out = np.empty((n, STATE_DIM))
     u_mean = np.empty((n, INPUT_DIM))
     _closed_loop_kernel(
         dynamics.flat_batch(state, batch, STATE_DIM), ut, psi, gains.vector(), plant, pack(nominal),
-        limits.u_low, limits.u_high, w, nz, dt_s / n_substeps, n_substeps, out, u_mean,
+        dynamics.writable(limits.u_low), dynamics.writable(limits.u_high), w, nz, dt_s / n_substeps, n_substeps, out,
+        u_mean,
     )
     return out.reshape(batch + (STATE_DIM,)), u_mean.reshape(batch + (INPUT_DIM,))

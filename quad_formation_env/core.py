@@ -56,6 +56,7 @@ from .observations import OBS_BOUND, OBS_ORDER, ObservationLayout, write_obs_nb
 from .params import Disturbance, Limits, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, STATE_DIM, Y, Z
 from .threads import PARALLEL_LOCK, PARALLEL_MIN_QUADS, THREADS_ENV, entry_point, resolve_threads  # noqa: F401
+from .warmup import announce_if_cold
 
 
 class Consts(NamedTuple):
@@ -126,7 +127,7 @@ class Outputs(NamedTuple):
     applied: np.ndarray  # (M, N, 4)
 
 
-@njit(**LEAF)
+@njit(inline="always", **LEAF)
 def _post_swarm_nb(m, c, sw, out, evaluate, ref_vel, ref_acc):
     """Bookkeeping of swarm m after its physics (``evaluate``) or for a bare observation.
 
@@ -195,69 +196,17 @@ def _step_scratch(c, n):
     return np.empty((c.n_sub, 3)), np.empty((n, c.n_sub if c.noisy else 0, 6)), np.empty((n, 3)), np.empty(3)
 
 
-@njit(**LEAF)
-def _step_swarm_nb(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc):
-    """Clip, integrate and evaluate swarm m (actions of its live quads are finite); the rest: ``_step_scratch``."""
-    alive, n, a = sw.alive[m], acts.shape[1], acts.shape[2]
-    active = False
-    for i in range(n):
-        out.clipped[m, i] = False
-        active = active or alive[i]
-        for j in range(a):
-            if not alive[i]:
-                out.actions[m, i, j] = sw.prev_actions[m, i, j]
-                continue
-            x = acts[m, i, j]
-            v = min(max(x, c.low[j]), c.high[j])
-            out.actions[m, i, j] = v
-            if v != x:
-                out.clipped[m, i] = True
-    out.applied[m, :, :] = 0.0
-    if active:  # a swarm with every quad done is frozen: no draws, no time
-        realize_nb(sw.keys[m], sw.step_count[m] * c.n_sub, c.n_sub, n, c, sw.gust[m], wind, noise)
-        for i in range(n):
-            if not alive[i]:
-                continue
-            s = sw.states[m, i]
-            if c.translational:
-                closed_loop_quad_nb(s, out.actions[m, i], c.psi_ref, c.gains, c.plant, c.nominal, c.u_low, c.u_high,
-                                    wind, noise[i], c.h, c.n_sub, s, out.applied[m, i])
-            else:
-                zoh_quad_nb(s, out.actions[m, i], c.plant, wind, noise[i], c.h, c.n_sub, s)
-                for j in range(a):
-                    out.applied[m, i, j] = out.actions[m, i, j]
-    _post_swarm_nb(m, c, sw, out, active, ref_vel, ref_acc)
-    for i in range(n):
-        for j in range(a):
-            sw.prev_actions[m, i, j] = out.actions[m, i, j]
+PHYSICS = {True: (True, None), False: (None, True)}
+"""``(loop, hold)`` of the kernels by ``translational``: attitude loop or zero-order hold."""
+
+OP_STEP, OP_OBSERVE, OP_RESET = 0, 1, 2
+"""What ``_core_kernel`` does."""
 
 
-@njit(**JIT)
-def _step_serial(c, sw, acts, out):
-    wind, noise, ref_vel, ref_acc = _step_scratch(c, acts.shape[1])  # once per call
-    for m in range(acts.shape[0]):
-        _step_swarm_nb(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc)
-
-
-@njit(parallel=True, **JIT)
-def _step_parallel(c, sw, acts, out):
-    for m in prange(acts.shape[0]):
-        wind, noise, ref_vel, ref_acc = _step_scratch(c, acts.shape[1])  # per iteration: threads share nothing
-        _step_swarm_nb(m, c, sw, acts, out, wind, noise, ref_vel, ref_acc)
-
-
-@njit(**JIT)
-def _observe_kernel(c, sw, mask, out):
-    ref_vel, ref_acc = np.empty((sw.states.shape[1], 3)), np.empty(3)
-    for m in range(sw.states.shape[0]):
-        if mask[m]:
-            _post_swarm_nb(m, c, sw, out, False, ref_vel, ref_acc)
-
-
-@njit(**JIT)
-def _reset_kernel(c, sw, mask, spread):
+@njit(inline="always", **LEAF)
+def _reset_nb(c, sw, mask, spread, lo, hi):
     """New episodes for the swarms in mask: start states (spread (M, N, 3) standard normals), gust, counters."""
-    for m in range(mask.shape[0]):
+    for m in range(lo, hi):
         if not mask[m]:
             continue
         sw.states[m, :, :] = 0.0
@@ -265,10 +214,71 @@ def _reset_kernel(c, sw, mask, spread):
             sw.states[m, i, 0] = c.init_pos[i, 0] + spread[m, i, 0] * c.spread_std
             sw.states[m, i, Y] = c.init_pos[i, 1] + spread[m, i, 1] * c.spread_std
             sw.states[m, i, Z] = c.init_pos[i, 2] + spread[m, i, 2] * c.spread_std
-            sw.prev_actions[m, i, :] = c.hover
+            for j in range(c.hover.shape[0]):  # not a slice assignment: its shape check compiles error formatting
+                sw.prev_actions[m, i, j] = c.hover[j]
         initial_gust_nb(sw.keys[m], c, sw.gust[m])
         sw.step_count[m] = 0
         sw.alive[m, :] = True
+
+
+@njit(**LEAF)
+def _core_kernel(op, c, sw, data, mask, out, scratch, loop, hold, lo, hi):
+    """Swarms ``lo .. hi - 1``: step (``data``: the actions; those of live quads are finite), observe (the
+    swarms in ``mask``) or reset (those in ``mask``; ``data``: the spread). One compiled entry point for the
+    three (one wrapper and one machine-code module). ``scratch``: ``_step_scratch``'s arrays, from the
+    caller (a leaf allocates nothing). ``loop, hold``: ``PHYSICS[translational]``, exactly one of them
+    None: numba compiles only the other's branch (the attitude loop or the zero-order hold)."""
+    if op == OP_RESET:
+        _reset_nb(c, sw, mask, data, lo, hi)
+        return
+    evaluate = op == OP_STEP
+    wind, noise, ref_vel, ref_acc = scratch
+    n, a = data.shape[1], data.shape[2]
+    for m in range(lo, hi):
+        if not (evaluate or mask[m]):
+            continue
+        alive = sw.alive[m]
+        active = n < 0  # False, typed as a plain bool (a literal would compile _post_swarm_nb's callees twice)
+        if evaluate:
+            for i in range(n):
+                out.clipped[m, i] = False
+                active = active or alive[i]
+                for j in range(a):
+                    if not alive[i]:
+                        out.actions[m, i, j] = sw.prev_actions[m, i, j]
+                        continue
+                    x = data[m, i, j]
+                    v = min(max(x, c.low[j]), c.high[j])
+                    out.actions[m, i, j] = v
+                    if v != x:
+                        out.clipped[m, i] = True
+            out.applied[m, :, :] = 0.0
+        if active:  # a swarm with every quad done is frozen: no draws, no time
+            realize_nb(sw.keys[m], sw.step_count[m] * c.n_sub, c.n_sub, n, c, sw.gust[m], wind, noise)
+            for i in range(n):
+                if not alive[i]:
+                    continue
+                s = sw.states[m, i]
+                if loop is not None:
+                    closed_loop_quad_nb(s, out.actions[m, i], c.psi_ref, c.gains, c.plant, c.nominal, c.u_low,
+                                        c.u_high, wind, noise[i], c.h, c.n_sub, s, out.applied[m, i])
+                if hold is not None:
+                    zoh_quad_nb(s, out.actions[m, i], c.plant, wind, noise[i], c.h, c.n_sub, s)
+                    for j in range(a):
+                        out.applied[m, i, j] = out.actions[m, i, j]
+        _post_swarm_nb(m, c, sw, out, active, ref_vel, ref_acc)
+        if evaluate:
+            for i in range(n):
+                for j in range(a):
+                    sw.prev_actions[m, i, j] = out.actions[m, i, j]
+
+
+@njit(parallel=True, **JIT)
+def _step_parallel(op, c, sw, data, mask, out, scratch, loop, hold, lo, hi):
+    """``_core_kernel`` with the swarms in parallel, one at a time per thread (each with its own scratch)."""
+    for m in prange(lo, hi):
+        work = _step_scratch(c, sw.states.shape[1])
+        _core_kernel(op, c, sw, data, mask, out, work, loop, hold, m, m + 1)
 
 
 class SwarmCore:
@@ -342,15 +352,40 @@ class SwarmCore:
         self._parallel = self.num_threads > 1 and m * n >= PARALLEL_MIN_QUADS
         self._bind_kernels()
 
-    _ENTRY_POINTS = ("_step_kernel", "_observe", "_reset")
+    _ENTRY_POINTS = ("_kernel", "_parallel_kernel")
 
     def _bind_kernels(self) -> None:
-        """The compiled entry points of the step, observe and reset kernels for this core's types."""
-        c, sw, out, mask = self._consts, self._swarms, self._outputs(), np.ones(self.batch_size, dtype=bool)
-        self._step_kernel = entry_point(_step_parallel if self._parallel else _step_serial, c, sw, self.prev_actions,
-                                        out)
-        self._observe = entry_point(_observe_kernel, c, sw, mask, out)
-        self._reset = entry_point(_reset_kernel, c, sw, mask, self.states)
+        """Scratch of the kernels; their compiled entry points bind at first use (``_serial``, ``step``)."""
+        c, n = self._consts, self.n_quads
+        self._physics = PHYSICS[self.translational]
+        self._work = (np.empty((c.n_sub, 3)), np.empty((n, c.n_sub if c.noisy else 0, 6)), np.empty((n, 3)),
+                      np.empty(3))  # _step_scratch of the serial kernel
+        self._no_outputs = self._outputs(shape=(0, 0))  # what a reset passes as the (unused) outputs
+        self._kernel = self._parallel_kernel = None
+
+    def kernel_specs(self, parallel: bool | None = None) -> list[tuple]:
+        """``[(dispatcher, args)]`` of the compiled kernels this core calls (the serial one, and with
+        ``parallel`` (default: whether this core steps in parallel) the parallel step), for
+        ``quad_formation_env.warmup``."""
+        args = (OP_STEP, self._consts, self._swarms, self.prev_actions, self._was_reset, self._no_outputs, self._work,
+                *self._physics, 0, self.batch_size)
+        specs = [(_core_kernel, args)]
+        if self._parallel if parallel is None else parallel:
+            specs.append((_step_parallel, args))
+        return specs
+
+    def _serial(self):
+        """The compiled entry point of ``_core_kernel`` for this core's types (compiled or loaded now)."""
+        if self._kernel is None:
+            specs = self.kernel_specs(parallel=False)
+            announce_if_cold("env", specs)
+            dispatcher, args = specs[0]
+            self._kernel = entry_point(dispatcher, *args)
+        return self._kernel
+
+    def _run(self, op: int, data: np.ndarray, mask: np.ndarray, out: Outputs) -> None:
+        kernel = self._kernel if self._kernel is not None else self._serial()
+        kernel(op, self._consts, self._swarms, data, mask, out, self._work, *self._physics, 0, self.batch_size)
 
     def __getstate__(self) -> dict:
         """Picklable (process pools, Ray, SuperSuit copy envs): compiled entry points are rebound on load."""
@@ -389,14 +424,14 @@ class SwarmCore:
             rng.standard_normal(out=spread[m])  # the same draws as standard_normal((N, 3)), no temporary
             self.keys[m] = episode_key(rng)
             self.rngs[m] = rng
-        self._reset(self._consts, self._swarms, mask, spread)
+        self._run(OP_RESET, spread, mask, self._no_outputs)
         self._was_reset |= mask
         self._all_reset = bool(self._was_reset.all())
         if into_step:
             if self._last_step is None:
                 raise RuntimeError("reset(into_step=True) needs a step() before it")
             out, result = self._last_step
-            self._observe(self._consts, self._swarms, mask, out)
+            self._run(OP_OBSERVE, self.prev_actions, mask, out)
             result["time_s"] = self.step_count * self.dt_s
             return result
         return self.observe(mask, zero_others)
@@ -417,7 +452,7 @@ class SwarmCore:
             if self._scratch is None:
                 self._scratch = self._outputs()
             out = self._scratch
-        self._observe(self._consts, self._swarms, mask, out)  # writes only ``out``
+        self._run(OP_OBSERVE, self.prev_actions, mask, out)  # writes only ``out``
         return {"obs": out.obs, "ref_position": out.ref_position, "path_position": out.path_position,
                 "attitude_ref": out.attitude_ref, "time_s": self.step_count * self.dt_s}
 
@@ -455,13 +490,19 @@ class SwarmCore:
         if not np.isfinite(acts.sum()):  # one reduction; a finite sum means every action is finite
             self._check_finite(acts, live)
         out = self._outputs()
+        acts = np.ascontiguousarray(acts)
         if self._parallel:
+            args = (OP_STEP, self._consts, self._swarms, acts, self._was_reset, out, self._work, *self._physics, 0,
+                    self.batch_size)
+            if self._parallel_kernel is None:  # compiled (or loaded) at the first batched step
+                announce_if_cold("vector", [(_step_parallel, args)])
+                self._parallel_kernel = entry_point(_step_parallel, *args)
             with PARALLEL_LOCK:
                 if numba.get_num_threads() != self.num_threads:
                     numba.set_num_threads(self.num_threads)
-                self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
+                self._parallel_kernel(*args)
         else:
-            self._step_kernel(self._consts, self._swarms, np.ascontiguousarray(acts), out)
+            self._run(OP_STEP, acts, self._was_reset, out)
         self.alive[:] = out.alive_out
         result = {
             "obs": out.obs, "rewards": out.rewards, "reward_terms": out.reward_terms, "terminated": out.terminated,
@@ -486,9 +527,10 @@ class SwarmCore:
                 f"({self.action_names[j]}); give a finite value in [{self.action_low[j]}, {self.action_high[j]}]"
             )
 
-    def _outputs(self, e=np.empty) -> Outputs:
-        """Fresh output arrays; the clipped actions and the next alive mask (internal) reuse scratch."""
-        m, n = self.batch_size, self.n_quads
+    def _outputs(self, e=np.empty, shape: tuple[int, int] | None = None) -> Outputs:
+        """Fresh output arrays; the clipped actions and the next alive mask (internal) reuse scratch.
+        ``shape``: ``(M, N)`` of the fresh arrays instead of the core's (a reset's unused outputs: ``(0, 0)``)."""
+        m, n = (self.batch_size, self.n_quads) if shape is None else shape
         f64, b = np.float64, np.bool_
         return Outputs(
             e((m, n, self.obs_dim), np.float32), e((m, n), f64), e((m, n, rewards.N_TERMS), f64), e((m, n), b),
@@ -500,3 +542,13 @@ class SwarmCore:
     def path_table(self) -> np.ndarray:
         """(n_steps + 1, N, 3) desired path ``p_traj(t_k) + offset_i`` over the whole scenario [m]."""
         return self.reference_table[: self.n_steps + 1, None, 0:3] + self._offsets
+
+
+def warmup_specs() -> list[tuple]:
+    """``warmup``'s ``env`` group: the serial kernel of a core in each action mode, and the reference
+    table's tilt kernel (``formation.attitude_reference``)."""
+    from .config import ACTION_MODES, make_config
+    from .dynamics import tilt_specs
+
+    return tilt_specs() + [s for mode in ACTION_MODES
+                           for s in SwarmCore(make_config("paper", action_mode=mode)).kernel_specs(parallel=False)]

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import int64, njit, uint64
 
-from .jit import JIT, LEAF
+from .jit import JIT, LEAF, inner
 from .params import Disturbance, PlantEffects
 
 GAMMA = np.uint64(0x9E3779B97F4A7C15)
@@ -56,7 +56,7 @@ def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
 _ZK, _ZW, _ZF, _ZR = _ziggurat_tables()
 
 
-@njit(inline="always", **JIT)
+@inner
 def mix64(z):
     """SplitMix64 finalizer of a uint64."""
     z = (z ^ (z >> uint64(30))) * _M1
@@ -64,13 +64,13 @@ def mix64(z):
     return z ^ (z >> uint64(31))
 
 
-@njit(inline="always", **JIT)
+@inner
 def _uniform(z):
     """(0, 1) double from the top 53 bits."""
     return (float(int64(z >> uint64(11))) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@njit(inline="always", **JIT)
+@inner
 def _layer_draw(z):
     """Ziggurat layer ``i`` (low 8 bits), 52-bit magnitude ``rabs`` and signed candidate ``x`` of ``z``."""
     i = int64(z & uint64(0xFF))
@@ -81,7 +81,7 @@ def _layer_draw(z):
     return i, rabs, x
 
 
-@njit(**JIT)
+@inner
 def _normal_slow(z, i, x):
     """Ziggurat wedge / tail tests (about 1 % of draws); rehashes z for fresh bits."""
     while True:
@@ -164,7 +164,7 @@ def spec(disturbance: Disturbance, effects: PlantEffects, substep_s: float) -> D
                            std * math.sqrt(1.0 - decay * decay), bool(np.any(scale > 0)), std > 0)
 
 
-@njit(**LEAF)
+@inner
 def initial_gust_nb(key, dist, gust):
     """Stationary gust start of an episode into gust (3,)."""
     g = stream_key_nb(key, GUST_STREAM)
@@ -172,7 +172,7 @@ def initial_gust_nb(key, dist, gust):
         gust[c] = dist.gust_std * normal_nb(g, c) if dist.gusty else 0.0
 
 
-@njit(**LEAF)
+@inner
 def realize_nb(key, t0, n_sub, n_quads, dist, gust, wind, noise):
     """Disturbances of substeps t0 .. t0 + n_sub - 1 of one swarm.
 
@@ -215,12 +215,17 @@ def realize(key: int, dist: DisturbanceSpec, n_quads: int, t0: int, n_sub: int,
         the gust (3,) after the last substep.
     """
     g = np.zeros(3)
-    if gust is None:
-        if t0 != 0:
-            raise ValueError(f"gust=None means the episode's start, so t0 must be 0, got {t0}")
-        initial_gust_nb(np.uint64(key), dist, g)
-    else:
+    if gust is None and t0 != 0:
+        raise ValueError(f"gust=None means the episode's start, so t0 must be 0, got {t0}")
+    if gust is not None:
         g[:] = gust
     wind, noise = np.empty((n_sub, 3)), np.zeros((n_quads, n_sub, 6))
-    realize_nb(np.uint64(key), int(t0), int(n_sub), int(n_quads), dist, g, wind, noise)
+    _realize_kernel(np.uint64(key), gust is None, int(t0), int(n_sub), int(n_quads), dist, g, wind, noise)
     return wind, noise, g
+
+
+@njit(**LEAF)
+def _realize_kernel(key, start, t0, n_sub, n_quads, dist, gust, wind, noise):
+    if start:
+        initial_gust_nb(key, dist, gust)
+    realize_nb(key, t0, n_sub, n_quads, dist, gust, wind, noise)

@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .jit import JIT, LEAF
+from .jit import JIT, LEAF, inner
 from .params import P_ARM, P_B, P_D, P_G, P_IXX, P_IYY, P_IZZ, P_JR, P_MASS, PlantEffects, QuadParams, pack
 from .state import INPUT_DIM, PHI, PSI, STATE_DIM, THETA
 
@@ -85,21 +85,49 @@ def thrust_direction_nb(phi, theta, psi):
     return cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth
 
 
-@njit(**JIT)
 def vertical_input(ux, uy):
-    """``u_z = cphi ctheta = sqrt(1 - u_x^2 - u_y^2)`` (eq. 1, tilt below pi/2); scalars or arrays,
-    from numpy and from compiled code."""
+    """``u_z = cphi ctheta = sqrt(1 - u_x^2 - u_y^2)`` (eq. 1, tilt below pi/2) of scalars or arrays
+    (numpy; ``vertical_input_nb`` is its compiled twin, the same bits)."""
+    ux, uy = np.asarray(ux, dtype=np.float64), np.asarray(uy, dtype=np.float64)
+    return np.sqrt(np.maximum(1.0 - ux * ux - uy * uy, 0.0))[()]
+
+
+@inner
+def vertical_input_nb(ux, uy):
+    """Compiled twin of ``vertical_input`` for scalars."""
     return np.sqrt(np.maximum(1.0 - ux * ux - uy * uy, 0.0))
 
 
-@njit(**JIT)
-def tilt_from_translational(ux, uy, psi_r):
-    """Eq. (1) inverted: ``(phi_r, theta_r)`` [rad] for intermediate inputs and yaw (scalars or arrays).
+@inner
+def tilt_from_translational_nb(ux, uy, psi_r):
+    """Eq. (1) inverted for scalars: ``(phi_r, theta_r)`` [rad] for intermediate inputs and yaw.
 
     ``sphi = u_x spsi - u_y cpsi``, ``cphi stheta = u_x cpsi + u_y spsi``, ``cphi ctheta = u_z``."""
     sphi = np.minimum(np.maximum(ux * np.sin(psi_r) - uy * np.cos(psi_r), -1.0), 1.0)
     cphi_sth = ux * np.cos(psi_r) + uy * np.sin(psi_r)
-    return np.arcsin(sphi), np.arctan2(cphi_sth, vertical_input(ux, uy))
+    return np.arcsin(sphi), np.arctan2(cphi_sth, vertical_input_nb(ux, uy))
+
+
+@njit(**LEAF)
+def _tilt_kernel(ux, uy, psi_r, phi, theta):
+    for b in range(ux.shape[0]):
+        phi[b], theta[b] = tilt_from_translational_nb(ux[b], uy[b], psi_r[b])
+
+
+def tilt_specs() -> list[tuple]:
+    """``[(dispatcher, args)]`` of ``tilt_from_translational``'s kernel (``quad_formation_env.warmup``)."""
+    a = np.zeros(1)
+    return [(_tilt_kernel, (a, a, a, a, a))]
+
+
+def tilt_from_translational(ux, uy, psi_r):
+    """Eq. (1) inverted: ``(phi_r, theta_r)`` [rad] for intermediate inputs and yaw, scalars or arrays
+    (broadcast); one compiled loop over ``tilt_from_translational_nb`` (float64)."""
+    shape = np.broadcast_shapes(np.shape(ux), np.shape(uy), np.shape(psi_r))
+    flat = [writable(v, shape).reshape(-1) for v in (ux, uy, psi_r)]
+    phi, theta = np.empty(flat[0].shape), np.empty(flat[0].shape)
+    _tilt_kernel(*flat, phi, theta)
+    return phi.reshape(shape)[()], theta.reshape(shape)[()]
 
 
 def translational_inputs(thrust_vector_n: np.ndarray) -> np.ndarray:
@@ -113,7 +141,7 @@ def translational_inputs(thrust_vector_n: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- compiled core
 
 
-@njit(**JIT)
+@inner
 def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     """Signed rotor speed sum Omega_r = Omega2 + Omega4 - Omega1 - Omega3 [rad/s] from inputs."""
     s = u1 / p[P_B]
@@ -127,7 +155,7 @@ def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     return o2 + o4 - o1 - o3
 
 
-@njit(inline="always", **JIT)
+@inner
 def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
     """(xddot, yddot, zddot) [m/s^2] for velocities, thrust U1, eq. (1) inputs and wind [m/s]."""
     m = p[P_MASS]
@@ -135,7 +163,7 @@ def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
             (uz * u1 - p[10] * (zd - wz)) / m - p[P_G])
 
 
-@njit(inline="always", **JIT)
+@inner
 def rotational_accel_nb(phid, thetad, psid, u2, u3, u4, omega_r, p):
     """(phiddot, thetaddot, psiddot) [rad/s^2] for Euler rates, torques and rotor speed sum."""
     ixx, iyy, izz, jr = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_JR]
@@ -144,7 +172,7 @@ def rotational_accel_nb(phid, thetad, psid, u2, u3, u4, omega_r, p):
             (phid * thetad * (ixx - iyy) + u4 - p[13] * psid) / izz)
 
 
-@njit(**LEAF)
+@inner
 def translational_deriv_nb(xs, xo, u1, ux, uy, uz, p, wind, out, oo):
     """d/dt x^zeta for one quad: reads xs[xo:xo+6], writes out[oo:oo+6]; wind (3,)."""
     ax, ay, az = translational_accel_nb(xs[xo + 1], xs[xo + 3], xs[xo + 5], u1, ux, uy, uz, p,
@@ -153,7 +181,7 @@ def translational_deriv_nb(xs, xo, u1, ux, uy, uz, p, wind, out, oo):
     out[oo + 3], out[oo + 4], out[oo + 5] = ay, xs[xo + 5], az
 
 
-@njit(**LEAF)
+@inner
 def rotational_deriv_nb(xe, xo, u2, u3, u4, omega_r, p, out, oo):
     """d/dt x^eta for one quad: reads xe[xo:xo+6], writes out[oo:oo+6]."""
     a1, a2, a3 = rotational_accel_nb(xe[xo + 1], xe[xo + 3], xe[xo + 5], u2, u3, u4, omega_r, p)
@@ -161,7 +189,7 @@ def rotational_deriv_nb(xe, xo, u2, u3, u4, omega_r, p, out, oo):
     out[oo + 3], out[oo + 4], out[oo + 5] = a2, xe[xo + 5], a3
 
 
-@njit(inline="always", **JIT)
+@inner
 def gyro_speed_nb(u1, u2, u3, u4, p):
     """Omega_r for the gyroscopic term: ``rotor_speed_sum_nb``, or 0 when J_r = 0 (no square roots)."""
     return rotor_speed_sum_nb(u1, u2, u3, u4, p) if p[P_JR] != 0.0 else 0.0
@@ -176,7 +204,7 @@ def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
     return (s[1], ax, s[3], ay, s[5], az, s[7], a1, s[9], a2, s[11], a3)
 
 
-@njit(inline="always", **JIT)
+@inner
 def _axpy12(s, a, k):
     return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3], s[4] + a * k[4],
             s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7], s[8] + a * k[8], s[9] + a * k[9],
@@ -205,27 +233,27 @@ def rk4_12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz, h):
             s[11] + c * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
 
 
-@njit(inline="always", **JIT)
+@inner
 def load12_nb(a):
     """(12,) array -> 12-tuple."""
     return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11])
 
 
-@njit(inline="always", **JIT)
+@inner
 def store12_nb(s, a):
     """12-tuple -> (12,) array a."""
     a[0], a[1], a[2], a[3], a[4], a[5] = s[0], s[1], s[2], s[3], s[4], s[5]
     a[6], a[7], a[8], a[9], a[10], a[11] = s[6], s[7], s[8], s[9], s[10], s[11]
 
 
-@njit(inline="always", **JIT)
+@inner
 def add_noise12_nb(s, nz, i):
     """Add the velocity increments nz[i] = [xdot, ydot, zdot, phidot, thetadot, psidot] to a 12-tuple."""
     return (s[0], s[1] + nz[i, 0], s[2], s[3] + nz[i, 1], s[4], s[5] + nz[i, 2],
             s[6], s[7] + nz[i, 3], s[8], s[9] + nz[i, 4], s[10], s[11] + nz[i, 5])
 
 
-@njit(**LEAF)
+@inner
 def full_deriv_nb(s, u, p, wind, out):
     """d/dt state for one quad; s (12,), u (4,), wind (3,), out (12,) in place."""
     d = deriv12_nb(s, u[0], u[1], u[2], u[3], gyro_speed_nb(u[0], u[1], u[2], u[3], p), p,
@@ -233,7 +261,7 @@ def full_deriv_nb(s, u, p, wind, out):
     store12_nb(d, out)
 
 
-@njit(**LEAF)
+@inner
 def zoh_quad_nb(x, u, p, wind, noise, h, n_sub, out):
     """Zero-order hold of one quad: x (12,) -> out (12,) after n_sub RK4 steps of h [s] with
     u (4,) held; wind (n_sub, 3) held over each substep; noise (n_sub, 6) added after each
@@ -256,7 +284,7 @@ def zoh_kernel(states, u, p, wind, noise, h, n_sub, out):
         zoh_quad_nb(states[b], u[b], p, wind[b], noise[b], h, n_sub, out[b])
 
 
-@njit(**LEAF)
+@inner
 def subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, out):
     """d/dt of one subsystem state xs (6,) for its inputs us (3,); out (6,) in place.
 
@@ -264,7 +292,7 @@ def subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, out):
     Rotational: ``us = [U2, U3, U4]`` with the rotor speed sum ``omega_r`` held.
     """
     if kind == TRANSLATIONAL_KIND:
-        translational_deriv_nb(xs, 0, us[0], us[1], us[2], vertical_input(us[1], us[2]), p, wind, out, 0)
+        translational_deriv_nb(xs, 0, us[0], us[1], us[2], vertical_input_nb(us[1], us[2]), p, wind, out, 0)
     else:
         rotational_deriv_nb(xs, 0, us[0], us[1], us[2], omega_r, p, out, 0)
 
@@ -275,7 +303,7 @@ def _sub_deriv_kernel(kind, xs, us, p, omega_r, wind, out):
         subsystem_deriv_nb(kind, xs[b], us[b], p, omega_r, wind, out[b])
 
 
-@njit(**LEAF)
+@inner
 def subsystem_rk4_nb(kind, xs, us, p, h, omega_r, wind, out, k):
     """One RK4 step of one subsystem (6 states, 3 inputs); k (5, 6) scratch."""
     subsystem_deriv_nb(kind, xs, us, p, omega_r, wind, k[0])
@@ -296,12 +324,20 @@ def subsystem_rk4_nb(kind, xs, us, p, h, omega_r, wind, out, k):
 def _sub_rollout_kernel(kind, x0, useq, p, h, n_sub, omega_r, wind, out):
     k = np.empty((5, 6))
     x = np.empty(6)
-    for b in range(x0.shape[0]):
-        x[:] = x0[b]
+    for b in range(x0.shape[0]):  # element loops, not slice assignments (those compile shape-error formatting)
+        for j in range(6):
+            x[j] = x0[b, j]
         for t in range(useq.shape[1]):
-            for _ in range(n_sub):
-                subsystem_rk4_nb(kind, x, useq[b, t], p, h, omega_r, wind, x, k)
-            out[b, t] = x
+            # one call site per subsystem with a literal kind: the specializations the MPC's fused rollout
+            # uses (agents.mpc.cost._rollout_leaf), each without the other subsystem's branch
+            if kind == TRANSLATIONAL_KIND:
+                for _ in range(n_sub):
+                    subsystem_rk4_nb(0, x, useq[b, t], p, h, omega_r, wind, x, k)
+            else:
+                for _ in range(n_sub):
+                    subsystem_rk4_nb(1, x, useq[b, t], p, h, omega_r, wind, x, k)
+            for j in range(6):
+                out[b, t, j] = x[j]
 
 
 @njit(**JIT)
@@ -314,16 +350,37 @@ def _deriv_kernel(states, u, p, wind, out):
 
 
 def _packed(params: QuadParams | np.ndarray, effects: PlantEffects | None) -> np.ndarray:
+    """The packed parameter vector, read-only (the type the MPC's fused kernels pass: one specialization)."""
     if isinstance(params, QuadParams):
-        return pack(params, effects)
+        return readonly(pack(params, effects))
     if effects is not None:
         raise ValueError("pass effects together with QuadParams, not with a packed vector")
-    return np.ascontiguousarray(params, dtype=np.float64)
+    return readonly(params)
+
+
+def readonly(a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array, or a read-only view of it (no copy when it already is one)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.flags.writeable:
+        a = a.view()
+        a.flags.writeable = False
+    return a
+
+
+def writable(a, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """``a`` (broadcast to ``shape`` if given) as a writable C-contiguous float64 array, copied only when
+    needed: the kernels then always see the same array type (a read-only or non-contiguous array is
+    another numba type, compiled again)."""
+    a = np.asarray(a, dtype=np.float64)
+    if shape is not None and a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    a = np.ascontiguousarray(a)
+    return a if a.flags.writeable else a.copy()
 
 
 def flat_batch(a: np.ndarray, batch: tuple[int, ...], width: int) -> np.ndarray:
-    """``a`` broadcast to ``batch + (width,)`` as a C-contiguous float64 ``(prod(batch), width)`` array."""
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), batch + (width,))).reshape(-1, width)
+    """``a`` broadcast to ``batch + (width,)`` as a writable C-contiguous float64 ``(prod(batch), width)`` array."""
+    return writable(a, batch + (width,)).reshape(-1, width)
 
 
 def flat_disturbances(batch: tuple[int, ...], n_substeps: int, wind_mps=None, noise=None):
@@ -334,11 +391,10 @@ def flat_disturbances(batch: tuple[int, ...], n_substeps: int, wind_mps=None, no
     w = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, np.float64)
     if w.ndim != len(batch) + 2:  # held over the period
         w = np.broadcast_to(w, batch + (3,))[..., None, :]
-    w = np.ascontiguousarray(np.broadcast_to(w, batch + (n_substeps, 3))).reshape(n, n_substeps, 3)
+    w = writable(w, batch + (n_substeps, 3)).reshape(n, n_substeps, 3)
     if noise is None:
         return w, np.zeros((n, 0, 6))
-    nz = np.broadcast_to(np.asarray(noise, np.float64), batch + (n_substeps, 6))
-    return w, np.ascontiguousarray(nz).reshape(n, n_substeps, 6)
+    return w, writable(noise, batch + (n_substeps, 6)).reshape(n, n_substeps, 6)
 
 
 def derivative(
@@ -389,7 +445,8 @@ def step(
     return out.reshape(batch + (STATE_DIM,))
 
 
-def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_mps=None):
+def _rollout_args(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_mps=None) -> tuple[tuple, tuple]:
+    """``(batch + (H, 6), the kernel's arguments)`` of a subsystem rollout."""
     x0 = np.asarray(x0, dtype=np.float64)
     u_seq = np.asarray(u_seq, dtype=np.float64)
     if x0.shape[-1] != 6 or u_seq.shape[-1] != 3 or u_seq.ndim < 2:
@@ -397,12 +454,23 @@ def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_
     batch = np.broadcast_shapes(x0.shape[:-1], u_seq.shape[:-2])
     horizon = u_seq.shape[-2]
     n = int(np.prod(batch))
-    us = np.ascontiguousarray(np.broadcast_to(u_seq, batch + (horizon, 3))).reshape(n, horizon, 3)
-    out = np.empty((n, horizon, 6))
-    p = _packed(params, None)
-    w = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=np.float64).reshape(3)
-    _sub_rollout_kernel(kind, flat_batch(x0, batch, 6), us, p, dt_s / n_substeps, n_substeps, omega_r, w, out)
-    return out.reshape(batch + (horizon, 6))
+    us = writable(u_seq, batch + (horizon, 3)).reshape(n, horizon, 3)
+    w = np.zeros(3) if wind_mps is None else writable(np.reshape(wind_mps, 3))
+    args = (kind, flat_batch(x0, batch, 6), us, _packed(params, None), dt_s / n_substeps, n_substeps, omega_r, w,
+            np.empty((n, horizon, 6)))
+    return batch + (horizon, 6), args
+
+
+def _subsystem_rollout(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_mps=None):
+    shape, args = _rollout_args(kind, x0, u_seq, params, dt_s, n_substeps, omega_r, wind_mps)
+    _sub_rollout_kernel(*args)
+    return args[-1].reshape(shape)
+
+
+def rollout_specs() -> list[tuple]:
+    """``[(dispatcher, args)]`` of the subsystem rollouts' kernel (``quad_formation_env.warmup``)."""
+    return [(_sub_rollout_kernel, _rollout_args(TRANSLATIONAL_KIND, np.zeros(6), np.zeros((1, 3)), np.zeros(15), 1.0,
+                                                1, 0.0)[1])]
 
 
 def translational_rollout(x0, u_seq, params, dt_s: float, n_substeps: int = 1, wind_mps=None) -> np.ndarray:

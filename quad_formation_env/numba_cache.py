@@ -66,7 +66,7 @@ def invalidate_stale_caches(roots: dict[str, Path] | None = None) -> list[str]:
             targets = [mod] if mod in files else [f"{mod}.{n.strip()}" for n in names.split(",")]
             found |= {t for t in targets if t in files and t != name}
         deps[name] = found
-    compiled = {name for name, text in texts.items() if "njit" in text}
+    compiled = {name for name, text in texts.items() if "njit" in text or "@inner" in text}  # jit.inner
     dropped = []
     for name in sorted(compiled):
         path = files[name]

@@ -34,9 +34,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from .jit import JIT, LEAF
+from .jit import inner
 from .state import POSITION, STATE_DIM, VELOCITY, XDOT, YDOT, ZDOT, X, Y, Z
 
 OBS_BOUND = 1.0e6
@@ -158,7 +157,7 @@ OBS_ORDER = (
 """Observation parts in layout order (the compiled writer checks it against ``ObservationLayout``)."""
 
 
-@njit(**JIT)
+@inner
 def _f32(x, bound):
     """float32 cast + ``nan_to_num`` + clip to [-bound, bound], as ``build_observations`` does."""
     y = np.float32(x)
@@ -171,7 +170,7 @@ def _f32(x, bound):
     return y
 
 
-@njit(**LEAF)
+@inner
 def write_obs_nb(states, i, ref_pos, ref_vel, ref_acc, preview, att_ref, offsets, leader, d_com, time_left,
                   st, bound, o):
     """Observation of quad i of one swarm into o (D,) float32; layout offsets st (13,)."""

@@ -44,7 +44,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .jit import JIT, LEAF
+from .jit import JIT, LEAF, inner
 from .state import PHI, PHIDOT, PSI, PSIDOT, RATES, STATE_DIM, THETA, THETADOT, XDOT, YDOT, ZDOT, X, Y, Z
 
 TERMS = ("position", "velocity", "attitude", "action_change", "collision", "communication", "violation", "crash")
@@ -96,7 +96,7 @@ def weights_vector(weights) -> np.ndarray:
 # ---------------------------------------------------------------- compiled building blocks
 
 
-@njit(**LEAF)
+@inner
 def crash_reasons_nb(states, alive, settings, out):
     """Crash code per quad of one swarm: states (N, 12), alive (N,) bool -> out (N,) int64.
 
@@ -134,7 +134,7 @@ def crash_reasons_nb(states, alive, settings, out):
                         out[r] = R_CONTACT
 
 
-@njit(**LEAF)
+@njit(inline="always", **LEAF)
 def pair_terms_nb(states, alive, reasons, adjacency, settings, raw, counts):
     """Collision (eq. 8) and communication (eq. 9) raw terms of one swarm.
 
@@ -180,7 +180,7 @@ def violation_count(states: np.ndarray, limits) -> np.ndarray:
             + (np.abs(s[..., RATES]) > limits.rate_radps).sum(-1))
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def violation_count_nb(s, roll_pitch_rad, yaw_rad, rate_radps):
     """Compiled twin of ``violation_count`` for one state ``s (12,)``."""
     v = 0
@@ -193,7 +193,7 @@ def violation_count_nb(s, roll_pitch_rad, yaw_rad, rate_radps):
     return v
 
 
-@njit(**LEAF)
+@njit(inline="always", **LEAF)
 def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_range, settings, raw, counts):
     """Tracking, action-change and violation raw terms of one quad.
 
@@ -215,7 +215,7 @@ def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_r
     counts[C_VIOLATIONS] = v
 
 
-@njit(**LEAF)
+@inner
 def reward_terms_nb(states, alive, reasons, ref_pos, ref_vel, att_ref, actions, prev_actions, inv_half_range,
                     adjacency, settings, weights, terms, counts):
     """Weighted reward terms of one swarm (DESIGN section 6).

@@ -54,6 +54,7 @@ from numba import njit
 from .actions import from_normalized_nb
 from .config import EnvConfig, config_keywords, make_config, unexpected_keywords
 from .core import SwarmCore
+from .dynamics import writable
 from .jit import LEAF
 from .observations import OBS_BOUND
 from .rewards import INFO_REWARD_KEYS
@@ -215,8 +216,7 @@ class QuadFormationVectorEnv(VectorEnv):
         core = self.batch.core
         resetting = self._autoreset
         phys, norm_clipped = np.empty((m, n, a)), np.empty((m, n), dtype=bool)
-        _actions_nb(np.ascontiguousarray(act), core.action_low, core.action_high, resetting, core.prev_actions, phys,
-                    norm_clipped)
+        _actions_nb(writable(act), core.action_low, core.action_high, resetting, core.prev_actions, phys, norm_clipped)
         any_reset = bool(resetting.any())
         if any_reset:
             self.batch.freeze(resetting)
@@ -343,3 +343,24 @@ def _shared_mask(mask: np.ndarray) -> np.ndarray:
     out = mask.copy()
     out.flags.writeable = False
     return out
+
+
+def warmup_specs() -> list[tuple]:
+    """``warmup``'s ``vector`` group: the parallel step of a batch in each action mode and the vector env's
+    action and outcome kernels (example arguments of the types ``step`` passes)."""
+    from .config import ACTION_MODES
+    from .threads import PARALLEL_MIN_QUADS
+
+    specs = []
+    for mode in ACTION_MODES:
+        config = make_config("paper", action_mode=mode)
+        core = SwarmCore(config, -(-PARALLEL_MIN_QUADS // config.n_quads), num_threads=1)
+        specs += core.kernel_specs(parallel=True)[1:]
+    m, n, a, f, b = 1, 1, 1, np.zeros((1, 1)), np.zeros((1, 1), dtype=bool)
+    specs.append((_actions_nb, (np.zeros((m, n * a)), np.zeros(a), np.zeros(a), np.zeros(m, dtype=bool),
+                                np.zeros((m, n, a)), np.zeros((m, n, a)), b)))
+    specs.append((_outcome_nb, (f, np.zeros((m, n, len(INFO_REWARD_KEYS))), b, b, b, b, np.zeros(m, dtype=bool),
+                                np.zeros(m, dtype=np.int64), -1, np.zeros(m), np.zeros(m, dtype=bool),
+                                np.zeros(m, dtype=bool), np.zeros((m, len(INFO_REWARD_KEYS))),
+                                np.zeros(m, dtype=bool))))
+    return specs

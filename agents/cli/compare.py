@@ -30,6 +30,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.kernels import prepare as prepare_kernels
 from agents.lab.compare import (
     COMPARE_SEEDS,
     DEFAULT_POLICIES,
@@ -175,7 +176,10 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def _run(args: argparse.Namespace) -> dict[str, Any]:
-    """The executor keywords of ``run_study``: the episodes go to ``--out/episodes`` as they finish."""
+    """The executor keywords of ``run_study``: the episodes go to ``--out/episodes`` as they finish. First
+    the kernels the policies need and the cache lacks are compiled here, in parallel, and said so."""
+    if not args.ray_address:  # an existing cluster's workers compile on their own machines
+        prepare_kernels(args.policies or [*INNER_LOOP_POLICIES, *HIERARCHY_POLICIES[args.hierarchy]], args.workers)
     return {"executor": executor_from_args(args), "store_dir": args.out / "episodes", "resume": args.resume}
 
 

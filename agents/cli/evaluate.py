@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from agents.kernels import prepare as prepare_kernels
+
 from .options import (
     Subcommand,
     UsageError,
@@ -49,6 +51,8 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     overrides, kwargs, condition = checked_setup(args)
     if args.plot_seed is not None and args.plot_seed not in args.seeds:
         raise UsageError(f"--plot-seed {args.plot_seed} is not among --seeds {args.seeds}")
+    if not args.ray_address:  # compile the cold kernels once, in parallel, before the workers start
+        prepare_kernels([args.policy], args.workers)
     with executor_from_args(args) as executor:
         result = evaluate(args.policy, args.scenario, args.seeds, overrides, record=True, progress=not args.quiet,
                           policy_kwargs=kwargs, out_dir=args.out, executor=executor, resume=args.resume, log=print,

@@ -53,7 +53,7 @@ import numpy as np
 from numba import njit
 
 from quad_formation_env import dynamics
-from quad_formation_env.jit import JIT, LEAF
+from quad_formation_env.jit import JIT, LEAF, inner
 from quad_formation_env.state import wrap_angle_nb
 
 from ..de import select_nb, trials_nb
@@ -223,13 +223,13 @@ def period_input(kind, cand, j, hu, lag, w, us):
             us[2] *= f
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def decode(kind, pop, lag, w, out):
     """Per-period input sequences ``out (P * NP, H_p, 3)`` of ``pop (P, NP, 3 H_u)`` (see :func:`period_input`)."""
     _decode_leaf(kind, pop, lag, w, out, np.empty(3))
 
 
-@njit(**LEAF)
+@inner
 def _decode_leaf(kind, pop, lag, w, out, us):
     n_prob, n_pop, dim = pop.shape
     hp = int(w[W_HP])
@@ -256,7 +256,7 @@ def prediction_cost(kind, pop, pred, u_prev, ref, comp, nb_pos, coll, comm, w, x
             pen[p, i] = q
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def rollout(kind, x0, u_seq, n_pop, params, h, n_sub, pred):
     """Nominal-model states ``pred (P * NP, H_p, 6)`` for the per-period inputs ``u_seq (P * NP, H_p, 3)``
     (:func:`decode`), row ``b`` starting from ``x0[b // n_pop] (6,)``.
@@ -268,7 +268,7 @@ def rollout(kind, x0, u_seq, n_pop, params, h, n_sub, pred):
                   np.zeros(3))
 
 
-@njit(**LEAF)
+@inner
 def _rollout_leaf(kind, x0, u_seq, n_pop, params, h, n_sub, pred, x, k, us, wind):
     hp = u_seq.shape[1]
     for b in range(u_seq.shape[0]):
@@ -353,10 +353,14 @@ class SubsystemCost:
         self.period_s = period_s
         self.evolve = self._fused_evolve if self.fused else None
         """``agents.de.minimize``'s hook: its loop in compiled code (fused path), else None (the Python loop)."""
+        self.scoring = (self.u_prev, self.ref, self.comp, self.nb_pos, self.coll, self.comm, w, xlim, ulim, dulim)
+        """The arguments after the predicted states of :func:`prediction_cost` (and of the fused kernels)."""
         if self.fused:
-            self.params = np.ascontiguousarray(predictor.compiled_params, dtype=np.float64)
+            self.params = dynamics.readonly(predictor.compiled_params)  # read-only: one specialization
             self.n_sub = int(predictor.n_substeps)
             self.h = float(predictor.dt_s if period_s is None else period_s) / self.n_sub
+            self.model = (self.x0, self.lag, self.params, self.h, self.n_sub)
+            """The arguments of the fused kernels before :attr:`scoring`."""
         self._x0_rep = None
         self.last_penalty = np.zeros(0)
 
@@ -369,17 +373,25 @@ class SubsystemCost:
                              self.period_s)
 
     def _fused_evolve(self, st, n_gen: int) -> int:
-        return fused_evolve(st, n_gen, self.kind, self.x0, self.lag, self.params, self.h, self.n_sub, self.u_prev,
-                            self.ref, self.comp, self.nb_pos, self.coll, self.comm, self.w, self.xlim, self.ulim,
-                            self.dulim)
+        return fused_evolve(st, n_gen, self.kind, *self.model, *self.scoring)
+
+    def kernel_specs(self, n_prob: int, n_pop: int, st=None) -> list[tuple]:
+        """``[(dispatcher, args)]`` of the kernels this cost calls for a ``(n_prob, n_pop, D)`` population
+        (and ``st``, a ``de.DEState``, for the fused ``evolve``): ``quad_formation_env.warmup``."""
+        pop, out = np.zeros((n_prob, n_pop, 3 * int(self.w[W_HU]))), np.zeros((n_prob, n_pop))
+        if self.fused:
+            specs = [(fused_cost, (self.kind, pop, *self.model, *self.scoring, out, out))]
+            return specs + ([(fused_evolve, (st, 0, self.kind, *self.model, *self.scoring))] if st is not None else [])
+        u_seq, pred = np.zeros((n_prob * n_pop, self.hp, 3)), np.zeros((n_prob * n_pop, self.hp, 6))
+        return [(decode, (self.kind, pop, self.lag, self.w, u_seq)),
+                (prediction_cost, (self.kind, pop, pred, *self.scoring, out, out))]
 
     def __call__(self, pop: np.ndarray) -> np.ndarray:
         n_prob, n_pop, _ = pop.shape
         out = np.empty((n_prob, n_pop))
         pen = np.empty((n_prob, n_pop))
         if self.fused:
-            fused_cost(self.kind, pop, self.x0, self.lag, self.params, self.h, self.n_sub, self.u_prev, self.ref,
-                       self.comp, self.nb_pos, self.coll, self.comm, self.w, self.xlim, self.ulim, self.dulim, out, pen)
+            fused_cost(self.kind, pop, *self.model, *self.scoring, out, pen)
         else:
             if self._x0_rep is None or self._x0_rep.shape[0] != n_prob * n_pop:
                 self._x0_rep = np.repeat(self.x0, n_pop, axis=0)
@@ -391,7 +403,6 @@ class SubsystemCost:
             if pred.shape != (n_prob * n_pop, self.hp, 6):
                 raise ValueError(f"predictor {getattr(self.predictor, 'name', self.predictor)!r} returned shape "
                                  f"{pred.shape}, expected {(n_prob * n_pop, self.hp, 6)}")
-            prediction_cost(self.kind, pop, pred, self.u_prev, self.ref, self.comp, self.nb_pos, self.coll,
-                            self.comm, self.w, self.xlim, self.ulim, self.dulim, out, pen)
+            prediction_cost(self.kind, pop, pred, *self.scoring, out, pen)
         self.last_penalty = pen
         return out

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from quad_formation_env.dynamics import SUBSYSTEMS, vertical_input
+from quad_formation_env.dynamics import SUBSYSTEMS, vertical_input, writable
 from quad_formation_env.jit import JIT
 
 M1, M2, DELTA1, DELTA2, KAPPA = 0.5, 1.3, 0.1, 0.1, 0.4
@@ -269,6 +269,17 @@ def rnn_rollout_np(weights: RNNWeights, x0: np.ndarray, u_seq: np.ndarray) -> np
     out = np.empty((n, horizon, 6))
     if n == 0 or horizon == 0:
         return out.reshape(batch + (horizon, 6))
-    _rollout_nb(np.ascontiguousarray(x0).reshape(n, 6), np.ascontiguousarray(u_seq).reshape(n, horizon, 3),
-                weights.packed, weights.consts, out)
+    _rollout_nb(*_rollout_args(weights, x0, u_seq, out))
     return out.reshape(batch + (horizon, 6))
+
+
+def _rollout_args(weights: RNNWeights, x0: np.ndarray, u_seq: np.ndarray, out: np.ndarray) -> tuple:
+    n, horizon = out.shape[:2]
+    return writable(x0).reshape(n, 6), writable(u_seq).reshape(n, horizon, 3), weights.packed, weights.consts, out
+
+
+def rollout_specs() -> list[tuple]:
+    """``[(dispatcher, args)]`` of ``rnn_rollout_np``'s kernel (``quad_formation_env.warmup``)."""
+    one = np.ones(6)
+    weights = RNNWeights("translational", -one, one, np.zeros((6, 6)), np.zeros(6), one, one[:3], 0 * one[:3])
+    return [(_rollout_nb, _rollout_args(weights, np.zeros((1, 6)), np.zeros((1, 1, 3)), np.empty((1, 1, 6))))]

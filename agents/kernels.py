@@ -1,0 +1,116 @@
+"""The controllers' compiled kernels as ``quad_formation_env.warmup`` groups, and what each policy needs.
+
+Groups (``quad_formation_env.warmup.GROUPS`` names them): ``mpc`` (the DE-MPC's fused cost and
+generation loop, its scoring of externally predicted states, the DE's own kernels and the
+nominal rollout of the output compensation), ``rnn`` (the RNN predictor's rollout), ``pid`` (the
+attitude PD torques) and ``rl`` (the RL actors' dense network). Each ``*_specs`` function builds
+example arguments of the exact types the controllers pass (through the same constructors), so
+the warm-up compiles, and the cache check looks up, the very specializations a flight uses.
+
+``prepare(policies, workers)``: the studies' command line compiles the cold groups of a run's
+policies before starting its workers (``quad_formation_env.warmup.prepare``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+
+import numpy as np
+
+from quad_formation_env import dynamics
+from quad_formation_env.warmup import prepare as prepare_groups
+
+
+class _Opaque:
+    """A predictor without the compiled fast path (an RNN's, say): the cost scores its predictions."""
+
+    name = "opaque"
+
+
+def _cost(subsystem: dynamics.Subsystem, fused: bool, n: int = 1, m: int = 1, hp: int = 1):
+    from quad_formation_env.config import make_config
+
+    from .mpc import cost as mpc_cost
+    from .predictors import NominalPredictor
+
+    w = np.zeros(mpc_cost.N_W)
+    w[mpc_cost.W_HP] = w[mpc_cost.W_HU] = hp
+    predictor = NominalPredictor(make_config("paper").public()) if fused else _Opaque()
+    z = np.zeros
+    return mpc_cost.SubsystemCost(subsystem, predictor, z((n, 6)), z((n, 3)), z((n, 3)), z((n, hp, 6)), z((n, 3)),
+                                  z((n, m, hp, 3)), z((n, m)), z((n, m)), w, z((2, 6)), z((2, 3)), z((2, 3)),
+                                  np.arange(n), fused)
+
+
+def mpc_specs() -> list[tuple]:
+    """The ``mpc`` group: fused cost and ``evolve`` loop, the unfused scoring path, the DE's kernels,
+    the nominal rollout of the compensation (both subsystems share every specialization)."""
+    from . import de
+    from .mpc import cost as mpc_cost
+
+    n_prob, n_pop, config = 1, 2, de.DEConfig()
+    cost = _cost(dynamics.Subsystem.TRANSLATIONAL, fused=True)
+    dim = 3 * int(cost.w[mpc_cost.W_HU])
+    pop, low = np.zeros((n_prob, n_pop, dim)), np.zeros((n_prob, dim))
+    rng_state = np.zeros(n_prob, dtype=np.uint64)
+    st = de.new_state(pop, np.zeros((n_prob, n_pop)), low, low.copy(), rng_state, np.zeros((2, n_prob)), config)
+    trial = np.zeros_like(pop)
+    return [(de._init_population, (pop, low, low, rng_state)),
+            *cost.kernel_specs(n_prob, n_pop, st),
+            *_cost(dynamics.Subsystem.TRANSLATIONAL, fused=False).kernel_specs(n_prob, n_pop),
+            (de.trials_nb, (st, trial)), (de.select_nb, (st, trial, np.zeros((n_prob, n_pop)), 1)),
+            *dynamics.rollout_specs()]
+
+
+def rnn_specs() -> list[tuple]:
+    """The ``rnn`` group: the RNN predictor's compiled rollout."""
+    from .rnn.core import rollout_specs
+
+    return rollout_specs()
+
+
+def pid_specs() -> list[tuple]:
+    """The ``pid`` group: the attitude PD torques of the cascaded PIDs."""
+    from quad_formation_env.attitude import torque_specs
+
+    return torque_specs()
+
+
+def rl_specs() -> list[tuple]:
+    """The ``rl`` group: the RL actors' float64 dense network (``agents.dense``)."""
+    from . import dense
+
+    net = dense.DenseNet.from_layers([(np.zeros((1, 1)), np.zeros(1), "tanh")])
+    return [(dense._dense_forward_nb, (np.zeros((1, 1)), net.params, net.dims, net.acts, np.zeros((1, 1))))]
+
+
+def groups_for(policies: Iterable[str]) -> list[str]:
+    """The warm-up groups flights of ``policies`` (preset names ``family[/hierarchy]``, their 0.x names or
+    ``sb3:PATH.zip``) compile: ``env`` and each family's; any other spec: every group."""
+    out = ["env"]
+    for name in map(str, policies):
+        family = name.split("/")[0]
+        if family.startswith("rnn_mpc"):
+            out += ["mpc", "rnn"]
+        elif family.startswith("mpc") or family.startswith("oracle_mpc"):
+            out.append("mpc")
+        elif family.startswith("pid"):
+            out.append("pid")
+        elif family == "ppo" or name.startswith("sb3:"):
+            out.append("rl")
+        else:
+            out += ["pid", "mpc", "rnn", "rl"]
+    return list(dict.fromkeys(out))
+
+
+def prepare(policies: Iterable[str], workers: int | None = None) -> bool:
+    """Before flying ``policies`` on ``workers`` processes (default: the cores this process may use): say
+    so on stderr and compile the cold groups they need, in parallel, so that no worker compiles them
+    again; True when it compiled."""
+    if workers is None:
+        try:
+            workers = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            workers = os.cpu_count() or 1
+    return prepare_groups(groups_for(policies), max(1, workers))

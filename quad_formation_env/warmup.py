@@ -1,0 +1,199 @@
+"""Compiling the kernels ahead of time, and saying so when a run is about to compile them.
+
+numba compiles a kernel the first time a process calls it and keeps the machine code in its
+on-disk cache (``__pycache__`` next to the sources, or under ``NUMBA_CACHE_DIR``), keyed on the
+kernel's argument types, the CPU and the source: only the first run on a machine pays, and
+every later process loads the kernels in a fraction of a second.
+
+Kernels come in groups (``GROUPS``): ``env`` (the simulator, both action modes), ``vector`` (the
+batched step with the swarms in parallel, and the vector env's own kernels) and, when the
+``agents`` package is importable, its controllers' (``agents.kernels``). A group lists its kernels
+with example arguments of the exact types the package passes them (``Group.kernels``), so
+``cold`` tells from numba's cache index alone whether a group would compile, and ``warm_up``
+compiles a group without running anything.
+
+``announce_if_cold`` prints one line on stderr, once per process and group, before a group that
+is not in the cache compiles. ``prepare`` (called by the studies' command line) announces the cold
+groups of a run and compiles them in parallel processes before its workers start, instead of
+every worker compiling the same kernels. ``python -m quad_formation_env warmup`` compiles every
+group ahead of time (container images, CI caches).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+import numba
+
+Spec = tuple[Any, tuple]
+"""``(dispatcher, example arguments)``: one specialization of a compiled kernel."""
+
+HINT = "'python -m quad_formation_env warmup' compiles every kernel ahead of time"
+
+
+@dataclass(frozen=True)
+class Group:
+    """Kernels compiled together. ``specs``: ``"module:function"`` returning the group's ``Spec`` list
+    (cheap: it builds arguments and compiles nothing); ``seconds``: a rough first-compile time on one
+    core of a small machine, for the announcement."""
+
+    name: str
+    title: str
+    specs: str
+    seconds: float
+
+    def kernels(self) -> list[Spec]:
+        """The group's ``Spec`` list."""
+        module, func = self.specs.split(":")
+        return getattr(importlib.import_module(module), func)()
+
+
+GROUPS = (
+    Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 12.0),
+    Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 15.0),
+    Group("mpc", "the MPC's and DE's kernels", "agents.kernels:mpc_specs", 13.0),
+    Group("rnn", "the RNN predictor's kernels", "agents.kernels:rnn_specs", 3.0),
+    Group("pid", "the PID's kernels", "agents.kernels:pid_specs", 1.0),
+    Group("rl", "the RL actor's kernels", "agents.kernels:rl_specs", 1.0),
+)
+"""Every group; those of ``agents`` (the controllers, a layer above this package, named by string)
+count only where it is importable."""
+
+
+def groups() -> dict[str, Group]:
+    """``{name: Group}`` of this installation (``agents``' groups when it is importable)."""
+    with_agents = importlib.util.find_spec("agents") is not None
+    return {g.name: g for g in GROUPS if with_agents or g.specs.startswith(f"{__package__}.")}
+
+
+def is_cached(dispatcher: Any, args: Sequence[Any]) -> bool:
+    """Whether ``dispatcher``'s specialization for the types of ``args`` is compiled in this process or
+    in numba's on-disk cache (for this CPU and source). Unknown (an unusual cache): True."""
+    sig = tuple(numba.typeof(a) for a in args)
+    if sig in dispatcher.overloads:
+        return True
+    try:
+        cache = dispatcher._cache
+        key = cache._index_key(sig, dispatcher.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 -- numba internals of another version: say nothing rather than guess
+        return True
+
+
+def cold(names: Iterable[str]) -> list[str]:
+    """The groups among ``names`` with a kernel that would compile (names this installation lacks: skipped)."""
+    table = groups()
+    return [n for n in dict.fromkeys(names) if n in table and not all(is_cached(d, a) for d, a in table[n].kernels())]
+
+
+_announced: set[str] = set()
+
+
+def announce_if_cold(name: str, specs: list[Spec] | None = None, file: TextIO | None = None) -> bool:
+    """Print one line on stderr before group ``name`` compiles, if ``specs`` (default: the whole group)
+    are not all cached; once per process and group. True when it printed."""
+    if name in _announced:
+        return False
+    group = groups().get(name)
+    if specs is None:
+        specs = group.kernels() if group is not None else []
+    if all(is_cached(d, a) for d, a in specs):
+        return False
+    _announced.add(name)
+    title, seconds = (group.title, group.seconds) if group is not None else (f"the {name} kernels", 10.0)
+    print(f"quad-formation: compiling {title} (first run only, ~{seconds:.0f} s; {HINT})", file=file or sys.stderr,
+          flush=True)
+    return True
+
+
+def compile_group(name: str) -> float:
+    """Compile (or load from the cache) every kernel of group ``name``; returns the seconds it took."""
+    from .threads import entry_point
+
+    t0 = time.perf_counter()
+    for dispatcher, args in groups()[name].kernels():
+        entry_point(dispatcher, *args)
+    return time.perf_counter() - t0
+
+
+def balance(names: Sequence[str], workers: int) -> list[list[str]]:
+    """``names`` in at most ``workers`` lists of about equal estimated compile time (largest first)."""
+    table = groups()
+    bins: list[tuple[float, list[str]]] = [(0.0, []) for _ in range(max(1, min(workers, len(names))))]
+    for n in sorted(names, key=lambda n: -table[n].seconds):
+        i = min(range(len(bins)), key=lambda k: bins[k][0])
+        bins[i] = (bins[i][0] + table[n].seconds, bins[i][1] + [n])
+    return [b for _, b in bins if b]
+
+
+def _child_env() -> dict[str, str]:
+    """This process's environment with the folders holding this package (and ``agents``) first on
+    ``PYTHONPATH``: a child compiles the same sources into the same cache."""
+    from .numba_cache import package_roots
+
+    roots = dict.fromkeys(str(p.parent) for p in package_roots().values())
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([*roots, *filter(None, [env.get("PYTHONPATH")])])
+    return env
+
+
+def _relay(stream: Any, log: Callable[[str], None]) -> None:
+    for line in stream:
+        log(line.rstrip("\n"))
+
+
+def warm_up(names: Sequence[str] | None = None, workers: int = 1,
+            log: Callable[[str], None] | None = print) -> float:
+    """Compile groups ``names`` (default: all), one line per group to ``log``; returns the wall seconds.
+
+    ``workers > 1``: in that many child processes (``balance``), which write the cache this process
+    then reads; raises ``RuntimeError`` if one fails."""
+    table = groups()
+    names = list(table) if names is None else [n for n in names if n in table]
+    t0 = time.perf_counter()
+    if workers <= 1 or len(names) <= 1:
+        for n in names:
+            seconds = compile_group(n)
+            if log:
+                log(f"  {n}: {table[n].title}, {seconds:.1f} s")
+        return time.perf_counter() - t0
+    cmd = [sys.executable, "-m", __package__, "warmup", "--workers", "1", "--no-total", "--groups"]
+    procs = [subprocess.Popen([*cmd, ",".join(b)], env=_child_env(), stdout=subprocess.PIPE, text=True)
+             for b in balance(names, workers)]
+    relays = [threading.Thread(target=_relay, args=(p.stdout, log or (lambda _: None)), daemon=True) for p in procs]
+    for r in relays:
+        r.start()
+    codes = [p.wait() for p in procs]
+    for r in relays:
+        r.join()
+    if any(codes):
+        raise RuntimeError(f"warm-up child processes failed (exit codes {codes})")
+    return time.perf_counter() - t0
+
+
+def prepare(names: Sequence[str], workers: int = 1, file: TextIO | None = None) -> bool:
+    """Before a run whose processes use groups ``names``: if some are cold, say so on stderr and compile
+    them (in ``workers`` processes), so the run's workers start with every kernel in the cache.
+    True when it compiled."""
+    todo = cold(names)
+    if not todo:
+        return False
+    out = file or sys.stderr
+    table = groups()
+    estimate = max(sum(table[n].seconds for n in b) for b in balance(todo, workers))
+    where = f" in {min(workers, len(todo))} processes" if workers > 1 and len(todo) > 1 else ""
+    print(f"quad-formation: compiling {', '.join(table[n].title for n in todo)}{where} (first run only, "
+          f"~{estimate:.0f} s; {HINT})", file=out, flush=True)
+    seconds = warm_up(todo, workers, log=lambda line: print(line, file=out, flush=True))
+    print(f"quad-formation: compiled in {seconds:.1f} s", file=out, flush=True)
+    _announced.update(todo)
+    return True

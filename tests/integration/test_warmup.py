@@ -1,0 +1,83 @@
+"""``python -m quad_formation_env warmup`` fills numba's cache: afterwards a fresh process compiles nothing.
+
+Each test points ``NUMBA_CACHE_DIR`` at an empty folder, so it sees a first run on a new machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+COUNT = """
+import json, sys
+import numba.core.event as ev
+compiled = []
+class Count(ev.Listener):
+    def on_start(self, event):
+        pass
+    def on_end(self, event):
+        compiled.append(event.data["dispatcher"].py_func.__qualname__)
+ev.register("numba:compile", Count())
+{body}
+print(json.dumps(compiled))
+"""
+
+ENV_STEP = """
+import quad_formation_env as qf
+env = qf.parallel_env("paper")
+env.reset(seed=0)
+env.step({a: env.action_space(a).sample() for a in env.agents})
+"""
+
+FLIGHTS = """
+from agents.lab.evaluation import evaluate
+for policy in sys.argv[1:]:
+    evaluate(policy, seeds=[0], overrides={"duration_s": 0.5})
+"""
+
+
+def _python(cache: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+
+
+def _compiles(cache: Path, body: str, *argv: str) -> tuple[list[str], str]:
+    """The kernels a fresh process compiles running ``body``, and its stderr."""
+    run = _python(cache, "-c", COUNT.format(body=body), *argv)
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout.strip().splitlines()[-1]), run.stderr
+
+
+def test_first_env_step_announces_then_warmup_leaves_nothing_to_compile(tmp_path):
+    compiled, err = _compiles(tmp_path, ENV_STEP)
+    assert "_core_kernel" in compiled
+    assert err.count("quad-formation: compiling the simulator's kernels (first run only") == 1, err
+    run = _python(tmp_path, "-m", "quad_formation_env", "warmup", "--groups", "env", "--workers", "1")
+    assert run.returncode == 0, run.stderr
+    assert "env: the simulator's kernels" in run.stdout and "compiled 1 groups (env)" in run.stdout
+    compiled, err = _compiles(tmp_path, ENV_STEP)
+    assert compiled == [] and "compiling" not in err, (compiled, err)
+    cold = _python(tmp_path, "-c", "from quad_formation_env import warmup; print(warmup.cold(['env', 'vector']))")
+    assert cold.stdout.strip() == "['vector']"
+
+
+def test_warmup_rejects_unknown_groups(tmp_path):
+    run = _python(tmp_path, "-m", "quad_formation_env", "warmup", "--groups", "nope")
+    assert run.returncode == 2 and "unknown group" in run.stderr
+
+
+@pytest.mark.slow
+def test_warmup_of_the_controllers_leaves_their_flights_nothing_to_compile(tmp_path):
+    """The groups' example arguments have the types real flights pass: after ``warmup`` nothing compiles."""
+    run = _python(tmp_path, "-m", "quad_formation_env", "warmup", "--groups", "env,mpc,rnn,pid,rl", "--workers", "2")
+    assert run.returncode == 0, run.stderr
+    policies = ("pid", "pid/fast", "mpc", "mpc/fast", "rnn_mpc", "rnn_mpc/fast", "ppo")
+    compiled, err = _compiles(tmp_path, FLIGHTS, *policies)
+    assert compiled == [] and "quad-formation: compiling" not in err, compiled
