@@ -41,7 +41,7 @@ class OracleMPC(HierarchicalMPC):
             raise ValueError("OracleMPC needs the env's EnvConfig as plant= (it is a harness-only reference; "
                              "evaluate('mpc/oracle', ...) passes it)")
         settings = self.settings_for(mpc_config=mpc_config, hierarchy=hierarchy, **overrides)
-        sub = {"translational": 1.0 / settings.translational_hz, "rotational": 1.0 / settings.rotational_hz}
+        sub = {"translational": 1.0 / settings.translational.hz, "rotational": 1.0 / settings.rotational.hz}
         predictor = _MultiRateOracle(plant, sub, settings.n_substeps)
         super().__init__(config, settings, predictor)
 

@@ -1,12 +1,13 @@
 """The hierarchical MPC with adaptive DE (paper sections 3 and 5, Table 3): settings, cost, solver, policy.
 
-Modules: ``settings`` (``MPCConfig``, ``HIERARCHIES``, move units, the LQR terminal cost), ``cost`` (the
+Modules: ``settings`` (``MPCConfig`` with a ``SubsystemSettings`` per subsystem, ``HIERARCHIES``, the setting
+names, move units, the LQR terminal cost), ``cost`` (the
 compiled cost kernels, eqs. 11-16), ``solver`` (one subsystem's DE-MPC), ``policy`` (``HierarchicalMPC``,
 the policy over both subsystems; its predictor is an option: ``"nominal"`` physics or the ``"rnn"``).
 
 The multi-rate hierarchy (``agents.mpc.settings``: ``MPCConfig.inner_loop``, ``HIERARCHIES``):
 
-1. **Translational DE-MPC** at f_s = 4 Hz (``translational_hz``; eqs. 11a, 13, 16): decision
+1. **Translational DE-MPC** at f_s = 4 Hz (``translational.hz``; eqs. 11a, 13, 16): decision
    ``U^zeta = [u(k), u(k+1)]``, ``u = [U1, u_x, u_y]`` (H_u = 2, held over the rest of H_p = 3);
    the predicted positions track the references ``r_i(k+j)`` read from the observation's preview
    (the leader: its trajectory; followers: the leader's position plus offset, Remark 1).
@@ -16,9 +17,9 @@ The multi-rate hierarchy (``agents.mpc.settings``: ``MPCConfig.inner_loop``, ``H
      the physics rate (``translational`` action mode); the MPC outputs ``[U1, u_x, u_y]``.
    - ``inner_loop="mpc"``: ``phi_r, theta_r`` from eq. (1) inverted with ``psi_r``
      (``dynamics.tilt_from_translational``) for the planned tilts; a **rotational DE-MPC**
-     (eqs. 12a, 15) at ``rotational_hz`` (hierarchy "fast": 20 Hz, H_p 3, H_u 2, NP 20, NC 15, Q^eta 1.25 I,
+     (eqs. 12a, 15) at ``rotational.hz`` (hierarchy "fast": 20 Hz, H_p 3, H_u 2, NP 20, NC 15, Q^eta 1.25 I,
      warm started every period) tracks them with ``[U2, U3, U4]``. The env runs at that rate;
-     the translational MPC solves every ``rotational_hz / translational_hz`` steps and its ``U1``
+     the translational MPC solves every ``rotational.hz / translational.hz`` steps and its ``U1``
      is held over its period. The reference of rotational step ``j`` (time ``t + j T_eta``) is the
      tilt planned for the translational period it falls in (``u(k)`` up to ``t_{k+1}``, then
      ``u(k+1)``): under the default "delay" tilt-lag model the translational MPC expects the tilt
@@ -50,9 +51,9 @@ sampled poles at 0.3 of the rotational period towards the attitude reference, wh
 rates), ``"previous"`` (the last applied input) or ``"best"`` (the least violating candidate), and
 ``diagnostics["infeasible"]`` flags the agent and subsystem.
 
-Deviations from Table 3 / the paper's literal scheme (``MPCConfig`` fields; the literal cost is
+Deviations from Table 3 / the paper's literal scheme (``MPCConfig`` settings; the literal cost is
 ``tilt_lag="none", q_velocity=q_rate=(0, 0, 0), terminal_scale=0,
-du_scale_translational=du_scale_rotational=(1, 1, 1)``):
+translational.du_scale=rotational.du_scale=(1, 1, 1)``):
 
 - *Multi-rate hierarchy* (default "builtin", or "fast"): the paper runs both loops at 4 Hz;
   measured (control review): the 4 Hz rotational DE-MPC realizes ~40 % of a commanded tilt change
@@ -62,7 +63,7 @@ du_scale_translational=du_scale_rotational=(1, 1, 1)``):
 - *Terminal cost* (``terminal_scale = 0.3``): LQR cost-to-go of the final translational error,
   eq. (33e) relaxed (``settings.lqr_terminal``): without it the cost is knife-edge in
   ``q_velocity`` and ``rho``.
-- *Move units* (``du_scale_*``). With R = I on raw inputs a 10 N m torque move costs as much as a
+- *Move units* (``du_scale``). With R = I on raw inputs a 10 N m torque move costs as much as a
   3 rad attitude error: the rotational MPC barely moves. Default: moves measured by the output
   change they cause in one period of their MPC (``move_scale``); Q = R = I, rho = 0.5 unchanged.
 - *Tilt lag* (``tilt_lag``): the translational model feeds period ``j`` a blend of the tilt at
@@ -82,7 +83,17 @@ from __future__ import annotations
 
 from .. import de  # noqa: F401 -- tests patch agents.mpc.de.minimize
 from .policy import NOT_SETTINGS, PREDICTORS, HierarchicalMPC
-from .settings import FALLBACKS, HIERARCHIES, MPC_SETTINGS, TILT_LAGS, MPCConfig, hierarchy_config, move_scale
+from .settings import (
+    FALLBACKS,
+    FLAT_ALIASES,
+    HIERARCHIES,
+    MPC_SETTINGS,
+    TILT_LAGS,
+    MPCConfig,
+    SubsystemSettings,
+    hierarchy_config,
+    move_scale,
+)
 
-__all__ = ["FALLBACKS", "HIERARCHIES", "MPC_SETTINGS", "NOT_SETTINGS", "PREDICTORS", "TILT_LAGS", "HierarchicalMPC",
-           "MPCConfig", "hierarchy_config", "move_scale"]
+__all__ = ["FALLBACKS", "FLAT_ALIASES", "HIERARCHIES", "MPC_SETTINGS", "NOT_SETTINGS", "PREDICTORS", "TILT_LAGS",
+           "HierarchicalMPC", "MPCConfig", "SubsystemSettings", "hierarchy_config", "move_scale"]

@@ -34,7 +34,7 @@ from .solver import ROT, TRANS, SubsystemMPC
 
 NOT_SETTINGS = ("predictor", "weights_dir", "adapt", "adapt_config", "plant")
 """Constructor keywords of the MPC policies (this module's, ``agents.rnn_mpc``'s, the harness oracle's)
-that are not ``MPCConfig`` fields."""
+that are not MPC settings (``MPC_SETTINGS``)."""
 
 
 PREDICTORS = ("nominal", "rnn")
@@ -59,7 +59,10 @@ class HierarchicalMPC(PolicyBase):
         weights_dir: with ``predictor="rnn"``: folder of ``rnn_*.safetensors/json`` (default: the shipped).
         adapt: with ``predictor="rnn"``: online adaptation eq. (27) on, or off (``ADAPT_DEFAULT``).
         adapt_config: with ``predictor="rnn"``: ``AdaptConfig`` of the online law.
-        **overrides: ``MPCConfig`` fields, e.g. ``HierarchicalMPC(cfg, generations=20)``.
+        **overrides: settings by ``MPC_SETTINGS`` name: ``MPCConfig`` fields, a subsystem's field as
+            ``translational.<field>`` / ``rotational.<field>`` (``SubsystemSettings``), or its 0.2 name
+            (``FLAT_ALIASES``), e.g. ``HierarchicalMPC(cfg, **{"translational.generations": 20})`` or
+            ``HierarchicalMPC(cfg, generations=20)``.
 
     ``diagnostics`` after each ``act``: ``infeasible`` (agent -> subsystems flagged this step),
     ``n_infeasible`` (running counts per subsystem), ``best_cost`` and ``penalty`` (per subsystem
@@ -83,7 +86,7 @@ class HierarchicalMPC(PolicyBase):
             raise ValueError(f"the MPC needs preview_steps >= {need['preview_steps']} (horizon x steps per "
                              f"period), got {config.preview_steps}; build the env with agents.make_env(policy, "
                              f"scenario) or env_overrides()")
-        self.periods = {"translational": 1.0 / m.translational_hz, "rotational": 1.0 / m.rotational_hz}
+        self.periods = {"translational": 1.0 / m.translational.hz, "rotational": 1.0 / m.rotational.hz}
         name = predictor if isinstance(predictor, str) or predictor is None else None
         if name is not None and name not in PREDICTORS:
             raise ValueError(f"unknown predictor {name!r}; valid: {', '.join(PREDICTORS)} or a Predictor")
@@ -113,12 +116,12 @@ class HierarchicalMPC(PolicyBase):
     @staticmethod
     def _env_needs(m: MPCConfig) -> dict[str, Any]:
         return {"action_mode": ActionMode.TRANSLATIONAL if m.inner_loop == "builtin" else ActionMode.THRUST_TORQUE,
-                "control_hz": m.env_control_hz, "preview_steps": m.horizon * m.steps_per_period}
+                "control_hz": m.env_control_hz, "preview_steps": m.translational.horizon * m.steps_per_period}
 
     @classmethod
     def settings_for(cls, **kwargs: Any) -> MPCConfig:
         """The ``MPCConfig`` that ``cls(config, **kwargs)`` runs with (``mpc_config``, ``hierarchy``,
-        default ``"builtin"``, and ``MPCConfig`` field overrides; ``NOT_SETTINGS`` are ignored)."""
+        default ``"builtin"``, and overrides by ``MPC_SETTINGS`` name; ``NOT_SETTINGS`` are ignored)."""
         kw = {k: v for k, v in kwargs.items() if k not in NOT_SETTINGS}
         return resolve_settings(kw.pop("mpc_config", None), kw.pop("hierarchy", None), kw, "builtin")
 
@@ -141,15 +144,16 @@ class HierarchicalMPC(PolicyBase):
     def loops(cls, **kwargs: Any) -> str:
         """Its loops and rates, one line (e.g. for the comparison tables)."""
         m = cls.settings_for(**kwargs)
-        outer = f"translational DE-MPC {m.translational_hz:g} Hz"
+        outer = f"translational DE-MPC {m.translational.hz:g} Hz"
         if m.inner_loop == "builtin":
             return f"{outer} / built-in attitude PD 100 Hz"
-        return f"{outer} / rotational DE-MPC {m.rotational_hz:g} Hz (limits: {m.rate_limits})"
+        return f"{outer} / rotational DE-MPC {m.rotational.hz:g} Hz (limits: {m.rate_limits})"
 
     # ------------------------------------------------------------ setup
 
     def _setup(self) -> None:
         c, m, lim = self.config, self.mpc, self.config.limits
+        mt, mr = m.translational, m.rotational
         n = c.n_quads
         self.psi_r = float(c.psi_ref_rad if m.psi_ref_rad is None else m.psi_ref_rad)
         self.hover_n = c.params.hover_thrust_n
@@ -166,38 +170,37 @@ class HierarchicalMPC(PolicyBase):
             rate = np.inf
         rp, yaw = lim.roll_pitch_rad, lim.yaw_rad
         rot_hi = np.array([rp, rate, rp, rate, yaw, rate])
-        du = {TRANS: m.du_max_translational, ROT: m.du_max_rotational}
+        du = {TRANS: mt.du_max, ROT: mr.du_max}
         dulim = {k: limits_pair(-np.full(3, np.inf), np.full(3, np.inf)) if du[k] is None
                  else limits_pair(-np.asarray(du[k], float), np.asarray(du[k], float)) for k in (TRANS, ROT)}
         auto_t, auto_r = move_scale(c, m.max_tilt_rad, t_z, t_e)
-        scale_t = auto_t if m.du_scale_translational is None else np.asarray(m.du_scale_translational, float)
-        scale_r = auto_r if m.du_scale_rotational is None else np.asarray(m.du_scale_rotational, float)
+        scale_t = auto_t if mt.du_scale is None else np.asarray(mt.du_scale, float)
+        scale_r = auto_r if mr.du_scale is None else np.asarray(mr.du_scale, float)
         common = dict(rho=m.rho, mu=m.mu, lam=m.lam, alpha=m.alpha, s_penalty=m.s_penalty, d_safe_m=c.d_safe_m,
                       d_com_m=c.d_com_m)
-        w_t = settings_vector(horizon=m.horizon, control_horizon=m.control_horizon, q=m.q_translational,
-                              r=m.r_translational, du_scale=scale_t, q_rate=m.q_velocity, sigma=m.sigma,
-                              tilt_sin=tilt, wrap_yaw=False, has_state_limits=False,
+        w_t = settings_vector(horizon=mt.horizon, control_horizon=mt.control_horizon, q=mt.q, r=mt.r, du_scale=scale_t,
+                              q_rate=m.q_velocity, sigma=m.sigma, tilt_sin=tilt, wrap_yaw=False, has_state_limits=False,
                               has_move_limits=du[TRANS] is not None, tilt_weight=self.tilt_weight,
                               terminal=lqr_terminal(c, m, scale_t, t_z), **common)
         box_t = (np.array([lim.u1_n[0], -tilt, -tilt]), np.array([lim.u1_n[1], tilt, tilt]))
         shared = dict(n_agents=n, predictor=self.predictor, warm_start=m.warm_start, fused=m.fused,
                       tilt_sin=tilt)
         self.solvers = {TRANS: SubsystemMPC(
-            TRANS, period_s=t_z, horizon=m.horizon, control_horizon=m.control_horizon, de_config=m.de_config(),
+            TRANS, period_s=t_z, horizon=mt.horizon, control_horizon=mt.control_horizon, de_config=m.de_config(TRANS),
             w=w_t, xlim=limits_pair(-inf, inf), ulim=limits_pair(*box_t), dulim=dulim[TRANS], box=box_t,
-            compensation=m.compensation_translational,
+            compensation=mt.compensation,
             infeasible_penalty=max(m.s_penalty, m.sigma) * m.feasibility_tol ** 2,
             hover_input=[self.hover_n, 0.0, 0.0], **shared)}
         if not self.builtin:
-            hp_e, hu_e = m.rotational_steps
-            w_r = settings_vector(horizon=hp_e, control_horizon=hu_e, q=m.q_rotational, r=m.r_rotational,
+            hp_e, hu_e = mr.horizon, mr.control_horizon
+            w_r = settings_vector(horizon=hp_e, control_horizon=hu_e, q=mr.q, r=mr.r,
                                   du_scale=scale_r, q_rate=m.q_rate, sigma=0.0, tilt_sin=2.0, wrap_yaw=True,
                                   has_state_limits=True, has_move_limits=du[ROT] is not None, **common)
             box_r = (lim.u_low[1:].copy(), lim.u_high[1:].copy())
             self.solvers[ROT] = SubsystemMPC(
-                ROT, period_s=t_e, horizon=hp_e, control_horizon=hu_e, de_config=m.de_config(rotational=True),
+                ROT, period_s=t_e, horizon=hp_e, control_horizon=hu_e, de_config=m.de_config(ROT),
                 w=w_r, xlim=limits_pair(-rot_hi, rot_hi), ulim=limits_pair(*box_r), dulim=dulim[ROT], box=box_r,
-                compensation=m.compensation_rotational, infeasible_penalty=m.s_penalty * m.feasibility_tol ** 2,
+                compensation=mr.compensation, infeasible_penalty=m.s_penalty * m.feasibility_tol ** 2,
                 hover_input=np.zeros(3), **shared)
             pole = 0.3
             kp, kd = (1 - pole) ** 2 / t_e ** 2, (1 - pole) * (3 + pole) / (2 * t_e)
@@ -206,7 +209,7 @@ class HierarchicalMPC(PolicyBase):
         adj = c.formation.adjacency
         self.nb_graph = np.array([[adj[i, r] for r in self.nb_index[i]] for i in range(n)], dtype=float).reshape(
             n, max(n - 1, 0))
-        self.preview_index = np.arange(1, m.horizon + 1) * self.spp - 1
+        self.preview_index = np.arange(1, mt.horizon + 1) * self.spp - 1
         """Preview entries (env steps ahead - 1) at the translational horizon's times."""
 
     @property
@@ -237,7 +240,7 @@ class HierarchicalMPC(PolicyBase):
         n, m = self.config.n_quads, max(self.config.n_quads - 1, 0)
         for s in self.solvers.values():
             s.reset()
-        self.plan_z = np.tile([self.hover_n, 0.0, 0.0], (n, self.mpc.control_horizon, 1))
+        self.plan_z = np.tile([self.hover_n, 0.0, 0.0], (n, self.mpc.translational.control_horizon, 1))
         """(N, H_u, 3) the current translational plan (the rotational MPC's reference source)."""
         self.step_in_period = np.zeros(n, dtype=int)
         """Env steps since each agent's last translational solve (solve when it is 0)."""
@@ -304,7 +307,7 @@ class HierarchicalMPC(PolicyBase):
 
     def _translational(self, idx, obs, state, x_z) -> dict:
         """Solve the translational MPC for agents ``idx`` at the start of their period; store the plan."""
-        lay, hp, t_z = self.layout, self.mpc.horizon, self.periods["translational"]
+        lay, hp, t_z = self.layout, self.mpc.translational.horizon, self.periods["translational"]
         pos, vel = state[:, POSITION], state[:, VELOCITY]
         ref_pos = pos[:, None, :] + lay.get(obs, "preview")[:, self.preview_index]
         ref_z = np.zeros((len(idx), hp, 6))
@@ -333,7 +336,7 @@ class HierarchicalMPC(PolicyBase):
         hp_e = solver.horizon
         # reference at rotational step j = 1..H_p: the tilt planned for the translational period it falls in
         ahead = self.step_in_period[idx][:, None] + np.arange(1, hp_e + 1)[None, :]
-        which = np.minimum((ahead - 1) // self.spp, self.mpc.control_horizon - 1)  # (n, H_p)
+        which = np.minimum((ahead - 1) // self.spp, self.mpc.translational.control_horizon - 1)  # (n, H_p)
         att = self._attitude_reference(plan_z)  # (n, H_u, 3)
         att_ref = np.take_along_axis(att, which[..., None], axis=1)
         ref_e = np.zeros((len(idx), hp_e, 6))
@@ -350,7 +353,7 @@ class HierarchicalMPC(PolicyBase):
 
     def _neighbours(self, idx, obs, pos, vel):
         """``nb_pos (n, M, H_p, 3)`` predicted neighbour positions and ``coll, comm (n, M)`` flags."""
-        lay, hp, dt = self.layout, self.mpc.horizon, self.periods["translational"]
+        lay, hp, dt = self.layout, self.mpc.translational.horizon, self.periods["translational"]
         n, m = len(idx), self.nb_index.shape[1]
         if m == 0:
             return np.zeros((n, 0, hp, 3)), np.zeros((n, 0)), np.zeros((n, 0))

@@ -1,14 +1,14 @@
-"""Settings of the hierarchical DE-MPC (``agents.mpc``): ``MPCConfig``, the named hierarchies and the
-derived weights (move units, LQR terminal cost).
+"""Settings of the hierarchical DE-MPC (``agents.mpc``): ``MPCConfig`` with one ``SubsystemSettings`` per
+subsystem, the named hierarchies, the override names and the derived weights (move units, LQR terminal cost).
 
 Hierarchies (``HIERARCHIES``, DESIGN section 7). The translational DE-MPC always runs at the
-paper's f_s = 4 Hz (``translational_hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16); the inner loop is
+paper's f_s = 4 Hz (``translational.hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16); the inner loop is
 
 - ``"builtin"`` (default): the env's built-in attitude loop at the physics rate (``translational``
   action mode); the MPC outputs ``[U1, u_x, u_y]``;
-- ``"fast"``: a rotational DE-MPC (eqs. 12, 15) at ``rotational_hz`` (20 Hz) with its own horizon,
+- ``"fast"``: a rotational DE-MPC (eqs. 12, 15) at ``rotational.hz`` (20 Hz) with its own horizon,
   DE budget, warm start and compiled cost; the env runs at that rate, the translational MPC
-  every ``rotational_hz / translational_hz`` steps;
+  every ``rotational.hz / translational.hz`` steps;
 - ``"paper"``: the paper's literal hierarchy, both MPCs at 4 Hz with Table 3's budget and horizons,
   exactly the first release's MPC (its "delay" tilt model, R = I, Table 2 rate penalties, no
   terminal cost).
@@ -16,13 +16,19 @@ paper's f_s = 4 Hz (``translational_hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16
 Rate limits (``rate_limits``): eqs. (12b)/(15) constrain the rotational *outputs* (angles) only
 (``"angles"``); ``"table2"`` also penalizes predicted Euler rates outside Table 2 (1 rad/s) with
 the S-penalty, as the first release did. Only a rotational MPC has them (the built-in loop has none).
+
+Setting names (``MPC_SETTINGS``, what ``HierarchicalMPC(config, **overrides)`` and ``--policy-arg`` take):
+the shared ``MPCConfig`` fields (``rho``, ``inner_loop``, ...; ``translational`` and ``rotational`` take a
+whole ``SubsystemSettings``), a subsystem's field as ``translational.<field>`` / ``rotational.<field>``
+(``rotational.hz``, ``translational.q``), and the flat names of 0.2 (``FLAT_ALIASES``: ``q_translational``,
+``rotational_hz``, ``pop_size``, ...), each the alias of one dotted name.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,6 +39,8 @@ from .. import de
 
 INNER_LOOPS = ("builtin", "mpc")
 RATE_LIMITS = ("angles", "table2")
+SUBSYSTEMS = ("translational", "rotational")
+"""The subsystems, each with its ``SubsystemSettings`` (the ``MPCConfig`` field of that name)."""
 
 FALLBACKS = ("hover", "previous", "best")
 TILT_LAGS = ("none", "delay", "trapezoid", "step_response")
@@ -42,21 +50,101 @@ its start (measured for ``j = 0``, else ``u(k+j-1)``; ``cost.period_input``, ``l
 ``"step_response"`` weight depends on the attitude loop: :func:`tilt_lag_weight`."""
 
 
+def _triple(v: Any, ok) -> bool:
+    """``v`` has three entries and ``ok`` holds for each."""
+    try:
+        return len(v) == 3 and all(ok(float(x)) for x in v)
+    except (TypeError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class SubsystemSettings:
+    """Settings of one subsystem's DE-MPC: ``MPCConfig.translational`` (outputs the positions, inputs
+    ``[U1, u_x, u_y]``) or ``MPCConfig.rotational`` (outputs the angles, inputs ``[U2, U3, U4]``).
+
+    The defaults are Table 3 and section 7.2 (4 Hz, H_p = 3, H_u = 2, NP = NC = 50, Q = R = E = I, moves
+    in the :func:`move_scale` units, no move limits); ``MPCConfig`` sets its own per subsystem.
+    """
+
+    hz: float = 4.0
+    """Rate of this MPC [Hz]. Translational: the paper's f_s, the env's scenario grid; rotational (with
+    ``inner_loop="mpc"``): a multiple of the translational rate."""
+    horizon: int = 3
+    """H_p, prediction horizon in this MPC's control periods (section 7.2)."""
+    control_horizon: int = 2
+    """H_u, inputs optimized; the last is held to H_p (section 7.2)."""
+    pop_size: int = 50
+    """NP, DE individuals per agent problem (Table 3)."""
+    generations: int = 50
+    """NC, DE generations per solve (Table 3), every period of this MPC (warm started, eq. 35, with
+    ``MPCConfig.warm_start``)."""
+    q: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of Q on the output error: Q^zeta on the position error [1/m^2], Q^eta on the attitude
+    error [1/rad^2] (Table 3: I)."""
+    r: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of R on the input moves, measured in ``du_scale`` units: R^zeta on the moves of
+    [U1, u_x, u_y], R^eta on those of [U2, U3, U4] (Table 3: I)."""
+    du_scale: tuple[float, float, float] | None = None
+    """Units the R norm measures moves in: R applies to du / du_scale. None (default): :func:`move_scale`
+    (translational: U1 moves by the altitude change they cause over one period, tilt moves relative to
+    the tilt range; rotational: torque moves by the angle change over one period [rad]); (1, 1, 1): raw
+    physical units (N and unitless tilts; N m), which Table 3 leaves implicit."""
+    du_max: tuple[float, float, float] | None = None
+    """Input-move limits per period, (11d) on [U1, u_x, u_y] or (12d) on [U2, U3, U4] (N, unitless
+    tilt; N m); None: unconstrained (the paper gives none)."""
+    compensation: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Diagonal of E in eq. (10) for this subsystem's outputs, the positions or the angles (paper: I)."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.hz) and self.hz > 0):
+            raise ValueError(f"SubsystemSettings.hz must be finite and > 0, got {self.hz}")
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"SubsystemSettings.horizon must be a positive integer, got {self.horizon}")
+        if int(self.control_horizon) != self.control_horizon or not 1 <= self.control_horizon <= self.horizon:
+            raise ValueError(f"SubsystemSettings.control_horizon must be an integer in [1, horizon={self.horizon}], "
+                             f"got {self.control_horizon}")
+        if int(self.pop_size) != self.pop_size or self.pop_size < 1:
+            raise ValueError(f"SubsystemSettings.pop_size must be a positive integer, got {self.pop_size}")
+        if int(self.generations) != self.generations or self.generations < 0:
+            raise ValueError(f"SubsystemSettings.generations must be an integer >= 0, got {self.generations}")
+        for name, v in (("q", self.q), ("r", self.r)):
+            if not _triple(v, lambda x: math.isfinite(x) and x >= 0):
+                raise ValueError(f"SubsystemSettings.{name} must be three finite values >= 0, got {v}")
+        if not _triple(self.compensation, math.isfinite):
+            raise ValueError(f"SubsystemSettings.compensation must be three finite values, got {self.compensation}")
+        if self.du_scale is not None and not _triple(self.du_scale, lambda x: math.isfinite(x) and x > 0):
+            raise ValueError(f"SubsystemSettings.du_scale must be None or three finite values > 0, got {self.du_scale}")
+        if self.du_max is not None and not _triple(self.du_max, lambda x: x > 0):
+            raise ValueError(f"SubsystemSettings.du_max must be None or three values > 0 (inf: that input "
+                             f"unlimited), got {self.du_max}")
+        for name in ("horizon", "control_horizon", "pop_size", "generations"):  # 3.0 (JSON) -> 3
+            object.__setattr__(self, name, int(getattr(self, name)))
+
+
 @dataclass(frozen=True)
 class MPCConfig:
-    """Settings of the hierarchical MPC (``agents.mpc``).
+    """Settings of the hierarchical MPC (``agents.mpc``): the shared ones, and one ``SubsystemSettings``
+    per subsystem (``translational``, ``rotational``).
 
     Defaults are the paper's Table 3 and section 7.2 (NP = NC = 50, Q = R = I, rho = 0.5,
     mu = lambda = alpha = 1, S = sigma = 1e5, H_p = 3, H_u = 2, E = I, psi_r from the public
     config) except the documented deviations ``tilt_lag``, ``q_velocity``, ``q_rate``, the move
-    units ``du_scale_*``, ``max_tilt_rad``, the terminal cost, and the multi-rate hierarchy
-    (``inner_loop``, ``rotational_*``; see the module and ``agents.mpc`` docstrings for why).
+    units ``du_scale`` of each subsystem, ``translational.r``, ``max_tilt_rad``, the terminal cost, and
+    the multi-rate hierarchy (``inner_loop``, ``rotational``; see the module and ``agents.mpc``
+    docstrings for why).
     """
 
-    pop_size: int = 50
-    """NP, DE individuals per agent problem (Table 3)."""
-    generations: int = 50
-    """NC, DE generations per solve (Table 3)."""
+    translational: SubsystemSettings = field(default_factory=lambda: SubsystemSettings(r=(1.0, 3.0, 3.0)))
+    """The translational MPC: 4 Hz, H_p 3, H_u 2, NP 50, NC 50, Q^zeta = I, E = I. Deviation: R^zeta =
+    diag(1, 3, 3), tilt moves weigh 3, which halves the rate peaks the inner loop makes of tilt steps
+    (built-in loop, seeds 100-102: Table 2 rate violations 11 % -> 3 % of the rate samples at equal IAE;
+    weight 10: 0.8 %, IAE +20 %)."""
+    rotational: SubsystemSettings = field(default_factory=lambda: SubsystemSettings(
+        hz=20.0, horizon=5, control_horizon=2, pop_size=20, generations=15))
+    """The rotational DE-MPC (``inner_loop="mpc"``): 20 Hz, H_p 5, H_u 2 in rotational periods, NP 20,
+    NC 15 (warm started every rotational period; Table 3's 50 / 50 and both rates at 4 Hz are the
+    "paper" hierarchy's), Q^eta = R^eta = E = I."""
     strategy: str = "adaptive"
     """DE variant: "adaptive" (ZEPDE-style, the paper's; F and CR are adapted, Table 3 gives none)
     or "rand1bin" with ``de_f``, ``de_cr``."""
@@ -64,20 +152,6 @@ class MPCConfig:
     """F of "rand1bin"."""
     de_cr: float = 0.9
     """CR of "rand1bin"."""
-    horizon: int = 3
-    """H_p, prediction horizon in control periods (section 7.2)."""
-    control_horizon: int = 2
-    """H_u, inputs optimized; the last is held to H_p (section 7.2)."""
-    q_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of Q^zeta on the position error [1/m^2] (Table 3: I)."""
-    r_translational: tuple[float, float, float] = (1.0, 3.0, 3.0)
-    """Diagonal of R^zeta on the moves of [U1, u_x, u_y] (Table 3: I). Deviation: tilt moves weigh 3,
-    which halves the rate peaks the inner loop makes of tilt steps (built-in loop, seeds 100-102:
-    Table 2 rate violations 11 % -> 3 % of the rate samples at equal IAE; weight 10: 0.8 %, IAE +20 %)."""
-    q_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of Q^eta on the attitude error [1/rad^2] (Table 3: I)."""
-    r_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of R^eta on the moves of [U2, U3, U4] (Table 3: I)."""
     q_velocity: tuple[float, float, float] = (0.3, 0.3, 0.3)
     """Weights [s^2/m^2] on the predicted velocity error to the reference velocity (finite differences
     of the position references). Not in the paper (deviation: without it the 4 Hz hierarchy
@@ -85,12 +159,6 @@ class MPCConfig:
     q_rate: tuple[float, float, float] = (0.02, 0.02, 0.02)
     """Weights [s^2/rad^2] on the predicted Euler-angle rates (reference 0). Not in the paper
     (deviation: damps the attitude loop, -10 % IAE and -25 % rate violations; 0 = off)."""
-    du_scale_translational: tuple[float, float, float] | None = None
-    """Units the R^zeta norm measures moves in: R applies to du / du_scale. None (default):
-    :func:`move_scale` (U1 moves by the altitude change they cause over one period, tilt moves
-    relative to the tilt range); (1, 1, 1): raw physical units, which Table 3 leaves implicit."""
-    du_scale_rotational: tuple[float, float, float] | None = None
-    """Same for [U2, U3, U4]: None = by the angle change over one period [rad]; (1, 1, 1) = N m."""
     tilt_lag: str | None = None
     """Translational model of the rotational loop's lag: the tilt (u_x, u_y) planned for step
     k + j is reached at k + j + 1, and period j sees ``(1 - c1) t_start + c1 u(k+j)``. "delay"
@@ -116,19 +184,11 @@ class MPCConfig:
     """s_i of S(a), eq. (14), where a constraint is violated."""
     sigma: float = 1.0e5
     """Weight of the collision/communication term L(k), eq. (16)."""
-    compensation_translational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of E in eq. (10) for the positions (paper: I)."""
-    compensation_rotational: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Diagonal of E in eq. (10) for the angles (paper: I)."""
     psi_ref_rad: float | None = None
     """Reference yaw psi_r; None: the public config's (pi/6 in the paper)."""
     max_tilt_rad: float = 0.6
     """Largest tilt the translational MPC may command: |(u_x, u_y)| <= sin(max_tilt). Not in the
     paper (Table 2 only bounds |phi|, |theta| by pi/2); a margin below the crash tilt."""
-    du_max_translational: tuple[float, float, float] | None = None
-    """Input-move limits (11d) on [U1, u_x, u_y] per period; None: unconstrained (the paper gives none)."""
-    du_max_rotational: tuple[float, float, float] | None = None
-    """Input-move limits (12d) on [U2, U3, U4] per period; None: unconstrained."""
     rate_limit_radps: float | None = None
     """Bound on the predicted Euler-angle rates with ``rate_limits="table2"``; None: Table 2's (1 rad/s)."""
     rate_limits: str = "angles"
@@ -136,19 +196,7 @@ class MPCConfig:
     "table2" (the Euler rates too, S-penalized beyond ``rate_limit_radps``)."""
     inner_loop: str = "builtin"
     """"builtin": the env's attitude loop at the physics rate closes the rotational subsystem (the MPC
-    outputs ``[U1, u_x, u_y]``); "mpc": a rotational DE-MPC at ``rotational_hz`` (outputs ``[U1..U4]``)."""
-    translational_hz: float = 4.0
-    """Rate of the translational MPC (the paper's f_s); the env's scenario grid."""
-    rotational_hz: float = 20.0
-    """Rate of the rotational DE-MPC (``inner_loop="mpc"``); a multiple of ``translational_hz``."""
-    rotational_horizon: int = 5
-    """H_p of the rotational MPC, in rotational periods."""
-    rotational_control_horizon: int = 2
-    """H_u of the rotational MPC."""
-    rotational_pop_size: int = 20
-    """NP of the rotational DE (Table 3's 50 is kept by the "paper" hierarchy)."""
-    rotational_generations: int = 15
-    """NC of the rotational DE, warm started (eq. 35) every rotational period."""
+    outputs ``[U1, u_x, u_y]``); "mpc": a rotational DE-MPC at ``rotational.hz`` (outputs ``[U1..U4]``)."""
     terminal_scale: float = 0.3
     """Scale of the LQR terminal cost on the last predicted translational error (eq. 33e relaxed,
     :func:`lqr_terminal`); 0: none (the paper's cost, which is knife-edge in q_velocity and rho)."""
@@ -163,12 +211,11 @@ class MPCConfig:
     fused: bool = True
     """Evaluate the nominal model inside the compiled cost kernel (same result, faster)."""
 
+
     def __post_init__(self) -> None:
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"MPCConfig.horizon must be a positive integer, got {self.horizon}")
-        if int(self.control_horizon) != self.control_horizon or not 1 <= self.control_horizon <= self.horizon:
-            raise ValueError(f"MPCConfig.control_horizon must be in [1, horizon={self.horizon}], "
-                             f"got {self.control_horizon}")
+        for sub in SUBSYSTEMS:
+            if not isinstance(getattr(self, sub), SubsystemSettings):
+                raise ValueError(f"MPCConfig.{sub} must be a SubsystemSettings, got {getattr(self, sub)!r}")
         if self.tilt_lag is not None and self.tilt_lag not in TILT_LAGS:
             raise ValueError(f"MPCConfig.tilt_lag must be None or one of {TILT_LAGS}, got {self.tilt_lag!r}")
         if self.tilt_lag == "step_response" and self.inner_loop != "builtin":
@@ -178,14 +225,10 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.rate_limits must be one of {RATE_LIMITS}, got {self.rate_limits!r}")
         if self.inner_loop not in INNER_LOOPS:
             raise ValueError(f"MPCConfig.inner_loop must be one of {INNER_LOOPS}, got {self.inner_loop!r}")
-        ratio = self.rotational_hz / self.translational_hz
-        if not (self.translational_hz > 0 and ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
-            raise ValueError(f"MPCConfig.rotational_hz must be a multiple of translational_hz="
-                             f"{self.translational_hz}, got {self.rotational_hz}")
-        if int(self.rotational_horizon) != self.rotational_horizon or self.rotational_horizon < 1 or not (
-                1 <= self.rotational_control_horizon <= self.rotational_horizon):
-            raise ValueError(f"MPCConfig needs 1 <= rotational_control_horizon <= rotational_horizon, got "
-                             f"{self.rotational_control_horizon}, {self.rotational_horizon}")
+        ratio = self.rotational.hz / self.translational.hz
+        if not (ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
+            raise ValueError(f"MPCConfig.rotational.hz must be a multiple of translational.hz="
+                             f"{self.translational.hz}, got {self.rotational.hz}")
         if not (math.isfinite(self.terminal_scale) and self.terminal_scale >= 0):
             raise ValueError(f"MPCConfig.terminal_scale must be finite and >= 0, got {self.terminal_scale}")
         if self.fallback not in FALLBACKS:
@@ -196,30 +239,30 @@ class MPCConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"MPCConfig.{name} must be finite and >= 0, got {v}")
-        for name in ("du_scale_translational", "du_scale_rotational"):
-            v = getattr(self, name)
-            if v is not None and (len(v) != 3 or not all(math.isfinite(x) and x > 0 for x in v)):
-                raise ValueError(f"MPCConfig.{name} must be None or three finite values > 0, got {v}")
-        self.de_config()  # validates pop_size, generations, strategy, F, CR
-        self.de_config(rotational=True)
+        for sub in SUBSYSTEMS:
+            self.de_config(sub)  # validates NP against the strategy, F, CR
 
-    def de_config(self, rotational: bool = False) -> de.DEConfig:
-        """The DE settings of the translational MPC, or of the rotational one when its rate differs
-        from the translational rate (otherwise both use Table 3's NP, NC: the paper's hierarchy)."""
-        fast = rotational and self.rotational_hz != self.translational_hz
-        return de.DEConfig(pop_size=self.rotational_pop_size if fast else self.pop_size,
-                           generations=self.rotational_generations if fast else self.generations,
-                           strategy=self.strategy, f=self.de_f, cr=self.de_cr)
+    def subsystem(self, name: str) -> SubsystemSettings:
+        """The ``SubsystemSettings`` of ``name`` (``"translational"``, ``"rotational"`` or a ``Subsystem``)."""
+        if name not in SUBSYSTEMS:
+            raise ValueError(f"unknown subsystem {name!r}; valid: {', '.join(SUBSYSTEMS)}")
+        return getattr(self, str(name))
+
+    def de_config(self, subsystem: str = "translational") -> de.DEConfig:
+        """The DE settings of a subsystem's MPC: its NP and NC, the shared strategy, F and CR."""
+        s = self.subsystem(subsystem)
+        return de.DEConfig(pop_size=s.pop_size, generations=s.generations, strategy=self.strategy, f=self.de_f,
+                           cr=self.de_cr)
 
     @property
     def steps_per_period(self) -> int:
         """Env control steps per translational period (1 with the built-in inner loop)."""
-        return 1 if self.inner_loop == "builtin" else int(round(self.rotational_hz / self.translational_hz))
+        return 1 if self.inner_loop == "builtin" else int(round(self.rotational.hz / self.translational.hz))
 
     @property
     def env_control_hz(self) -> float:
         """The env's control rate this MPC needs."""
-        return self.translational_hz if self.inner_loop == "builtin" else self.rotational_hz
+        return self.translational.hz if self.inner_loop == "builtin" else self.rotational.hz
 
     @property
     def tilt_lag_mode(self) -> str:
@@ -227,13 +270,6 @@ class MPCConfig:
         if self.tilt_lag is not None:
             return self.tilt_lag
         return "step_response" if self.inner_loop == "builtin" else "trapezoid"
-
-    @property
-    def rotational_steps(self) -> tuple[int, int]:
-        """``(H_p, H_u)`` of the rotational MPC: the translational ones in the paper's hierarchy."""
-        if self.rotational_hz == self.translational_hz:
-            return self.horizon, self.control_horizon
-        return int(self.rotational_horizon), int(self.rotational_control_horizon)
 
 
 def move_scale(config: PublicConfig, max_tilt_rad: float, translational_dt_s: float | None = None,
@@ -316,7 +352,7 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     p = config.params
     # translational inputs [U1, u_x, u_y] drive the axes (z, x, y); only the tilts lag
     acc_unit = {0: p.gravity_mps2 * du_scale[1], 1: p.gravity_mps2 * du_scale[2], 2: du_scale[0] / p.mass_kg}
-    r_of = {0: mpc.r_translational[1], 1: mpc.r_translational[2], 2: mpc.r_translational[0]}
+    r_of = {0: mpc.translational.r[1], 1: mpc.translational.r[2], 2: mpc.translational.r[0]}
     weight = tilt_lag_weight(config, mpc, dt_s)
     h = dt_s
     for axis in range(3):
@@ -325,7 +361,7 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
         a = np.array([[1.0, h, c0 * h * h / 2], [0.0, 1.0, c0 * h], [0.0, 0.0, 0.0]])
         b = np.array([[c1 * h * h / 2], [c1 * h], [1.0]])
         r = mpc.rho * r_of[axis] / acc_unit[axis] ** 2 + 1e-12
-        q = np.diag([mpc.q_translational[axis], max(mpc.q_velocity[axis], 1e-9), r])  # r a(k-1)^2 ...
+        q = np.diag([mpc.translational.q[axis], max(mpc.q_velocity[axis], 1e-9), r])  # r a(k-1)^2 ...
         cross = np.array([[0.0], [0.0], [-r]])  # ... - 2 r a(k) a(k-1) + r a(k)^2: the move
         pm = solve_discrete_are(a, b, q, np.array([[r]]), s=cross)
         out[axis] = mpc.terminal_scale * np.array([pm[0, 0], pm[0, 1], pm[1, 1]])
@@ -334,47 +370,114 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
 
 HIERARCHIES: dict[str, dict[str, Any]] = {
     "builtin": {"inner_loop": "builtin"},
-    "fast": {"inner_loop": "mpc", "rotational_hz": 20.0, "rotational_horizon": 3, "q_rotational": (1.25, 1.25, 1.25)},
-    "paper": {"inner_loop": "mpc", "rotational_hz": 4.0, "rate_limits": "table2", "terminal_scale": 0.0,
-              "tilt_lag": "delay", "r_translational": (1.0, 1.0, 1.0)},
+    "fast": {"inner_loop": "mpc", "rotational.hz": 20.0, "rotational.horizon": 3, "rotational.q": (1.25, 1.25, 1.25)},
+    "paper": {"inner_loop": "mpc", "rotational.hz": 4.0, "rotational.horizon": 3, "rotational.control_horizon": 2,
+              "rotational.pop_size": 50, "rotational.generations": 50, "rate_limits": "table2", "terminal_scale": 0.0,
+              "tilt_lag": "delay", "translational.r": (1.0, 1.0, 1.0)},
 }
-"""Named hierarchies (module docstring): ``MPCConfig`` field values over the defaults.
+"""Named hierarchies (module docstring): settings (``MPC_SETTINGS`` names) over the defaults.
 
 "fast": the rotational horizon and attitude weight were tuned on seeds 100-109 (``mpc_fast``
 against ``pid_fast``, mean IAE / Table 2 violations per episode of 3000 rate samples): H_p 5 and
 Q^eta = I 1.199 / 100; H_p 3: 1.198 / 103 (15 % less CPU); H_p 4: 1.161 / 110; H_p 3 with
 Q^eta = 1.25 I: 1.124 / 130, 1.35 I: 1.107 / 141, 1.5 I: 1.085 / 155 (over 5 %). Chosen: H_p 3,
-1.25 I, the least IAE with a margin under the 5 % violation bound the PID sets were held to."""
+1.25 I, the least IAE with a margin under the 5 % violation bound the PID sets were held to.
+
+"paper": both MPCs at 4 Hz with the translational MPC's Table 3 budget and horizons (NP = NC = 50,
+H_p = 3, H_u = 2) for the rotational one too."""
 
 
-MPC_SETTINGS = tuple(f.name for f in dataclasses.fields(MPCConfig))
-"""The ``MPCConfig`` field names (what an MPC policy's ``**overrides`` take)."""
+SUBSYSTEM_FIELDS = tuple(f.name for f in dataclasses.fields(SubsystemSettings))
+"""The ``SubsystemSettings`` field names (``translational.<name>``, ``rotational.<name>`` as settings)."""
+
+FLAT_ALIASES: dict[str, str] = {
+    "translational_hz": "translational.hz",
+    "horizon": "translational.horizon",
+    "control_horizon": "translational.control_horizon",
+    "pop_size": "translational.pop_size",
+    "generations": "translational.generations",
+    "q_translational": "translational.q",
+    "r_translational": "translational.r",
+    "du_scale_translational": "translational.du_scale",
+    "du_max_translational": "translational.du_max",
+    "compensation_translational": "translational.compensation",
+    "rotational_hz": "rotational.hz",
+    "rotational_horizon": "rotational.horizon",
+    "rotational_control_horizon": "rotational.control_horizon",
+    "rotational_pop_size": "rotational.pop_size",
+    "rotational_generations": "rotational.generations",
+    "q_rotational": "rotational.q",
+    "r_rotational": "rotational.r",
+    "du_scale_rotational": "rotational.du_scale",
+    "du_max_rotational": "rotational.du_max",
+    "compensation_rotational": "rotational.compensation",
+}
+"""The 0.2 names of the subsystem settings (flat ``MPCConfig`` fields then), accepted as aliases of the
+dotted names: ``--policy-arg rotational_hz=8`` is ``--policy-arg rotational.hz=8``."""
+
+SHARED_SETTINGS = tuple(f.name for f in dataclasses.fields(MPCConfig))
+"""The ``MPCConfig`` field names (``translational`` and ``rotational`` take a whole ``SubsystemSettings``)."""
+
+MPC_SETTINGS = (*SHARED_SETTINGS, *(f"{s}.{f}" for s in SUBSYSTEMS for f in SUBSYSTEM_FIELDS), *FLAT_ALIASES)
+"""Every setting name an MPC policy's ``**overrides`` take: the ``MPCConfig`` fields, the dotted subsystem
+fields and their 0.2 aliases (``FLAT_ALIASES``)."""
 
 
 def _checked(overrides: dict[str, Any]) -> dict[str, Any]:
-    """``overrides`` with known names only (else ``ValueError``); lists, as JSON gives them on the
+    """``overrides`` by canonical name (aliases replaced by their dotted names), known names only (else
+    ``ValueError``, also for a setting given twice under two names); lists, as JSON gives them on the
     command line, become tuples."""
     unknown = sorted(set(overrides) - set(MPC_SETTINGS))
     if unknown:
         raise ValueError(f"unknown MPC setting(s) {unknown}; valid: {sorted(MPC_SETTINGS)}")
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()}
+    out: dict[str, Any] = {}
+    for name, value in overrides.items():
+        key = FLAT_ALIASES.get(name, name)
+        if key in out:
+            names = sorted(n for n in overrides if FLAT_ALIASES.get(n, n) == key)
+            raise ValueError(f"MPC setting {key!r} given twice: {names}")
+        if key in SUBSYSTEMS and not isinstance(value, SubsystemSettings):
+            raise ValueError(f"MPC setting {key!r} takes a SubsystemSettings, got {value!r}; set one field as "
+                             f"{key}.<field> ({', '.join(SUBSYSTEM_FIELDS)})")
+        out[key] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
+def _merged(low: dict[str, Any], high: dict[str, Any]) -> dict[str, Any]:
+    """Canonical settings ``low`` overridden by ``high``; a whole subsystem in ``high`` also overrides
+    ``low``'s dotted fields of it."""
+    out = {k: v for k, v in low.items() if "." not in k or k.split(".")[0] not in high}
+    return {**out, **high}
+
+
+def _applied(base: MPCConfig, settings: dict[str, Any]) -> MPCConfig:
+    """``base`` with canonical ``settings`` (``_checked``): a whole subsystem first, then its dotted fields."""
+    if not settings:
+        return base
+    shared = {k: v for k, v in settings.items() if "." not in k}
+    for sub in SUBSYSTEMS:
+        fields = {k.split(".", 1)[1]: v for k, v in settings.items() if k.startswith(f"{sub}.")}
+        if fields:
+            try:
+                shared[sub] = dataclasses.replace(shared.get(sub, getattr(base, sub)), **fields)
+            except ValueError as e:  # name the subsystem: MPCConfig.rotational.horizon must ...
+                raise ValueError(str(e).replace("SubsystemSettings.", f"MPCConfig.{sub}.", 1)) from None
+    return dataclasses.replace(base, **shared)
 
 
 def hierarchy_config(name: str, base: MPCConfig | None = None, **overrides: Any) -> MPCConfig:
-    """``MPCConfig`` of the named hierarchy (``HIERARCHIES``) with field ``overrides``."""
+    """``MPCConfig`` of the named hierarchy (``HIERARCHIES``) with ``overrides`` (``MPC_SETTINGS`` names)."""
     if name not in HIERARCHIES:
         raise ValueError(f"unknown hierarchy {name!r}; valid: {sorted(HIERARCHIES)}")
-    return dataclasses.replace(base or MPCConfig(), **{**HIERARCHIES[name], **_checked(overrides)})
+    return _applied(base or MPCConfig(), _merged(_checked(HIERARCHIES[name]), _checked(overrides)))
 
 
 def resolve_settings(mpc_config: MPCConfig | None, hierarchy: str | None, overrides: dict[str, Any],
                      default_hierarchy: str | None = None) -> MPCConfig:
     """``MPCConfig`` from a base config, a hierarchy name (``default_hierarchy`` when neither is
-    given) and field overrides (checked)."""
+    given) and overrides (``MPC_SETTINGS`` names, checked)."""
     if hierarchy is None and mpc_config is None:
         hierarchy = default_hierarchy
     if hierarchy is not None:
         return hierarchy_config(hierarchy, mpc_config, **overrides)
-    overrides = _checked(overrides)
-    base = mpc_config or MPCConfig()
-    return dataclasses.replace(base, **overrides) if overrides else base
+    return _applied(mpc_config or MPCConfig(), _checked(overrides))

@@ -9,9 +9,9 @@ import pytest
 
 import agents.mpc as mpc_mod
 from agents import de
-from agents.mpc import MPCConfig, move_scale
+from agents.mpc import MPCConfig, SubsystemSettings, move_scale
 from agents.mpc.cost import SubsystemCost, settings_vector
-from agents.mpc.settings import hierarchy_config, lqr_terminal, tilt_lag_weight
+from agents.mpc.settings import hierarchy_config, lqr_terminal, resolve_settings, tilt_lag_weight
 from agents.predictors import NominalPredictor
 from agents.presets import resolve
 from quad_formation_env.config import make_config
@@ -32,28 +32,58 @@ def config():
 
 def test_defaults_are_table_3(config):
     m = MPCConfig()
-    assert (m.pop_size, m.generations, m.horizon, m.control_horizon) == (50, 50, 3, 2)
+    t, r = m.translational, m.rotational
+    assert (t.pop_size, t.generations, t.horizon, t.control_horizon) == (50, 50, 3, 2)
+    assert (t.hz, r.hz, r.horizon, r.control_horizon, r.pop_size, r.generations) == (4.0, 20.0, 5, 2, 20, 15)
     assert (m.rho, m.mu, m.lam, m.alpha, m.s_penalty, m.sigma) == (0.5, 1.0, 1.0, 1.0, 1e5, 1e5)
-    for q in (m.q_translational, m.q_rotational, m.r_rotational,
-              m.compensation_translational, m.compensation_rotational):
+    for q in (t.q, r.q, r.r, t.compensation, r.compensation):
         assert q == (1.0, 1.0, 1.0)
-    assert m.r_translational == (1.0, 3.0, 3.0)  # documented deviation: tilt moves weigh 3
-    assert hierarchy_config("paper").r_translational == (1.0, 1.0, 1.0)  # the first release's MPC
+    assert t.r == (1.0, 3.0, 3.0)  # documented deviation: tilt moves weigh 3
+    assert t.du_scale is t.du_max is r.du_scale is r.du_max is None
+    assert hierarchy_config("paper").translational.r == (1.0, 1.0, 1.0)  # the first release's MPC
     assert m.strategy == "adaptive" and m.warm_start
     assert PaperMPC(config).psi_r == pytest.approx(math.pi / 6)
     paper = hierarchy_config("paper")
-    assert (paper.translational_hz, paper.rotational_hz, paper.rotational_steps) == (4.0, 4.0, (3, 2))
-    assert paper.de_config(rotational=True) == paper.de_config()  # Table 3 budget for both loops
+    steps = (paper.rotational.horizon, paper.rotational.control_horizon)
+    assert (paper.translational.hz, paper.rotational.hz, steps) == (4.0, 4.0, (3, 2))
+    assert paper.de_config("rotational") == paper.de_config("translational")  # Table 3 budget for both loops
+    assert paper.rotational == SubsystemSettings(hz=4.0)  # Table 3 throughout
+    assert m.de_config() == m.de_config("translational") != m.de_config("rotational")
 
 
-@pytest.mark.parametrize("bad", [{"horizon": 0}, {"control_horizon": 4}, {"fallback": "panic"}, {"rho": -1.0},
-                                 {"max_tilt_rad": 2.0}, {"pop_size": 3}, {"du_scale_rotational": (1.0, 0.0, 1.0)},
-                                 {"tilt_lag": "sometimes"}, {"inner_loop": "pd"}, {"rate_limits": "some"},
-                                 {"rotational_hz": 6.0}, {"rotational_control_horizon": 9},
-                                 {"terminal_scale": -1.0}, {"tilt_lag": "step_response", "inner_loop": "mpc"}])
+@pytest.mark.parametrize("bad", [{"translational.horizon": 0}, {"translational.control_horizon": 4},
+                                 {"fallback": "panic"}, {"rho": -1.0}, {"max_tilt_rad": 2.0},
+                                 {"translational.pop_size": 3}, {"rotational.pop_size": 5},
+                                 {"rotational.du_scale": (1.0, 0.0, 1.0)}, {"tilt_lag": "sometimes"},
+                                 {"inner_loop": "pd"}, {"rate_limits": "some"}, {"rotational.hz": 6.0},
+                                 {"rotational.control_horizon": 9}, {"terminal_scale": -1.0},
+                                 {"tilt_lag": "step_response", "inner_loop": "mpc"}])
 def test_invalid_settings_raise(bad):
     with pytest.raises(ValueError):
-        MPCConfig(**bad)
+        resolve_settings(MPCConfig(), None, bad)
+
+
+@pytest.mark.parametrize("bad", [{"hz": 0.0}, {"hz": math.inf}, {"horizon": 0}, {"horizon": 2.5},
+                                 {"control_horizon": 0}, {"control_horizon": 4}, {"pop_size": 0},
+                                 {"generations": -1}, {"q": (1.0, -1.0, 1.0)}, {"q": (1.0, 1.0)},
+                                 {"r": (1.0, math.nan, 1.0)}, {"du_scale": (1.0, 0.0, 1.0)},
+                                 {"du_max": (1.0, 1.0, 0.0)}, {"compensation": (1.0, math.inf, 1.0)}])
+def test_invalid_subsystem_settings_raise(bad):
+    with pytest.raises(ValueError, match=f"SubsystemSettings.{next(iter(bad))} "):
+        SubsystemSettings(**bad)
+    with pytest.raises(ValueError, match=f"MPCConfig.rotational.{next(iter(bad))} "):  # named by where it is set
+        resolve_settings(None, "fast", {f"rotational.{k}": v for k, v in bad.items()})
+
+
+def test_subsystem_settings_values():
+    """Move limits may be inf (that input unlimited); integral floats (JSON 3.0) become ints; an
+    ``MPCConfig`` subsystem must be a ``SubsystemSettings``."""
+    SubsystemSettings(du_max=(1.0, math.inf, 2.0))
+    whole = SubsystemSettings(horizon=4.0, control_horizon=2.0, pop_size=20.0, generations=5.0)
+    assert whole == SubsystemSettings(horizon=4, control_horizon=2, pop_size=20, generations=5)
+    assert all(type(getattr(whole, f)) is int for f in ("horizon", "control_horizon", "pop_size", "generations"))
+    with pytest.raises(ValueError, match="must be a SubsystemSettings"):
+        MPCConfig(rotational={"hz": 20.0})
 
 
 def test_unknown_override_and_wrong_action_mode_raise(config):
@@ -72,6 +102,7 @@ def test_unknown_override_and_wrong_action_mode_raise(config):
     assert FastMPC.env_overrides() == {"action_mode": "thrust_torque", "control_hz": 20.0,
                                                "preview_steps": 15}
     assert ConventionalMPC.env_overrides(hierarchy="fast", rotational_hz=8.0)["control_hz"] == 8.0
+    assert ConventionalMPC.env_overrides(hierarchy="fast", **{"rotational.hz": 8.0})["control_hz"] == 8.0
 
 
 def test_move_scale(config):
@@ -97,8 +128,8 @@ def test_lqr_terminal_is_the_cost_to_go_of_the_mpc_model(config, tilt_lag):
     assert np.all(lqr_terminal(config, MPCConfig(terminal_scale=0.0), scale, T) == 0)
     c1 = tilt_lag_weight(config, m, T)
     lag = (1.0 - c1, c1)
-    for axis, acc, r_move, (c0, c1) in ((0, 9.81 * scale[1], m.r_translational[1], lag),
-                                        (2, scale[0] / config.params.mass_kg, m.r_translational[0], (0.0, 1.0))):
+    for axis, acc, r_move, (c0, c1) in ((0, 9.81 * scale[1], m.translational.r[1], lag),
+                                        (2, scale[0] / config.params.mass_kg, m.translational.r[0], (0.0, 1.0))):
         pm = np.array([[p3[axis, 0], p3[axis, 1]], [p3[axis, 1], p3[axis, 2]]]) / m.terminal_scale
         assert np.all(np.linalg.eigvalsh(pm) > 0)
         q, qv, r = 1.0, m.q_velocity[axis], m.rho * r_move / acc ** 2
@@ -155,7 +186,7 @@ def test_step_response_tilt_lag_is_the_built_in_loops_period_mean(config):
 def reference_cost(kind, cand, pred, u_prev, ref, comp, nb_pos, coll, comm, m: MPCConfig, xlim, ulim, dulim,
                    tilt_sin, du_scale, q, q_rate, d_safe, d_com, terminal=None):
     """Eqs. (11a)/(12a) + (13)-(16), written plainly. Returns (cost, penalty)."""
-    hp, hu = m.horizon, m.control_horizon
+    hp, hu = m.translational.horizon, m.translational.control_horizon
     u = cand.reshape(hu, 3)
     y = pred[:, 0::2] + comp
     err = y - ref[:, 0::2]
@@ -191,8 +222,9 @@ def reference_cost(kind, cand, pred, u_prev, ref, comp, nb_pos, coll, comm, m: M
 @pytest.mark.parametrize("kind", [0, 1])
 def test_compiled_cost_matches_reference(config, kind):
     rng = np.random.default_rng(kind)
-    m = MPCConfig(du_max_translational=(5.0, 0.1, 0.1), du_max_rotational=(10.0, 10.0, 2.0))
-    n_prob, n_pop, hp, hu, n_nb = 3, 8, m.horizon, m.control_horizon, 4 if kind == 0 else 0
+    m = MPCConfig(translational=SubsystemSettings(du_max=(5.0, 0.1, 0.1)),
+                  rotational=SubsystemSettings(du_max=(10.0, 10.0, 2.0)))
+    n_prob, n_pop, hp, hu, n_nb = 3, 8, m.translational.horizon, m.translational.control_horizon, 4 if kind == 0 else 0
     if kind == 0:
         lo, hi = np.array([0.0, -0.7, -0.7]), np.array([60.0, 0.7, 0.7])
         xlim = np.stack([np.full(6, -np.inf), np.full(6, np.inf)])
@@ -212,7 +244,7 @@ def test_compiled_cost_matches_reference(config, kind):
     coll = (rng.uniform(size=(n_prob, n_nb)) < 0.8).astype(float)
     comm = np.ones((n_prob, n_nb))
     ulim = np.stack([lo, hi])
-    du_max = np.asarray(m.du_max_translational if kind == 0 else m.du_max_rotational)
+    du_max = np.asarray(m.translational.du_max if kind == 0 else m.rotational.du_max)
     dulim = np.stack([-du_max, du_max])
     du_scale = np.array([7.0, 0.5, 0.5]) if kind == 0 else np.array([40.0, 40.0, 8.0])
     q, q_rate = np.array([1.0, 2.0, 0.5]), np.array([0.1, 0.2, 0.3])

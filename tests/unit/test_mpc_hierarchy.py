@@ -1,7 +1,9 @@
 """The multi-rate MPC hierarchy: built-in inner loop, a 20 Hz rotational DE-MPC under the 4 Hz
-translational one, and the scheduling between them."""
+translational one, the scheduling between them, and the names of the per-subsystem settings."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -9,6 +11,8 @@ import pytest
 import agents.mpc as mpc_mod
 import quad_formation_env as qfe
 from agents import de
+from agents.mpc import FLAT_ALIASES, HIERARCHIES, MPC_SETTINGS, HierarchicalMPC, MPCConfig, SubsystemSettings
+from agents.mpc.settings import hierarchy_config
 from agents.presets import resolve
 
 ConventionalMPC, FastMPC = resolve("mpc"), resolve("mpc/fast")
@@ -75,7 +79,7 @@ def test_fast_hierarchy_schedules_both_loops(monkeypatch):
     assert subs[0] == "translational" and subs[1] == "rotational" and subs[11] == "rotational"
     assert {c[1:] for c in calls if c[0] == "rotational"} == {(8, 4)}
     assert len(set(u1[:5])) == 1 and len(set(u1[5:])) == 1
-    hp = pol.mpc.rotational_steps[0]
+    hp = pol.mpc.rotational.horizon
     for s in range(5):  # step s of the period: rotational steps j = 1..H_p end at s + j
         ref_phi, att = refs[s]
         expect = [att[0, 0] if s + j <= 5 else att[1, 0] for j in range(1, hp + 1)]
@@ -107,3 +111,47 @@ def test_rnn_mpc_hierarchies_use_the_rnn_at_each_period():
         act = pol.act(obs)
         obs, *_ = env.step(act)
     assert all(a.shape == (4,) and np.all(np.isfinite(a)) for a in act.values())
+
+
+def test_flat_and_dotted_names_are_the_nested_settings():
+    """The 0.2 flat names and the dotted names give the same ``MPCConfig`` as the nested construction;
+    lists (JSON) become tuples; every alias names a dotted setting and every subsystem field has one."""
+    flat = {"q_translational": [2.0, 2.0, 1.0], "r_rotational": (0.5, 0.5, 0.5), "pop_size": 12, "horizon": 4,
+            "control_horizon": 3, "rotational_hz": 8.0, "rotational_generations": 3, "du_max_rotational": [1, 1, 1],
+            "du_scale_translational": (2.0, 1.0, 1.0), "compensation_rotational": (0.5, 0.5, 0.5), "rho": 0.25}
+    dotted = {FLAT_ALIASES.get(k, k): v for k, v in flat.items()}
+    assert "translational.q" in dotted and "rotational.hz" in dotted
+    nested = MPCConfig(
+        translational=SubsystemSettings(q=(2.0, 2.0, 1.0), r=(1.0, 3.0, 3.0), pop_size=12, horizon=4,
+                                        control_horizon=3, du_scale=(2.0, 1.0, 1.0)),
+        rotational=SubsystemSettings(hz=8.0, horizon=5, pop_size=20, generations=3, r=(0.5, 0.5, 0.5),
+                                     du_max=(1, 1, 1), compensation=(0.5, 0.5, 0.5)), rho=0.25)
+    for names in (flat, dotted):
+        got = HierarchicalMPC.settings_for(mpc_config=MPCConfig(), **names)
+        assert got == nested and got.translational.q == (2.0, 2.0, 1.0) and isinstance(got.rotational.du_max, tuple)
+        assert HierarchicalMPC.resolve_kwargs(mpc_config=MPCConfig(), **names) == {"mpc_config": nested}
+    # over a hierarchy: its entries, then the overrides (an alias overrides the table's dotted entry)
+    paper = hierarchy_config("paper", r_translational=(1.0, 2.0, 2.0), rotational_pop_size=30)
+    assert paper == hierarchy_config("paper", **{"translational.r": (1.0, 2.0, 2.0), "rotational.pop_size": 30})
+    assert (paper.translational.r, paper.rotational.pop_size, paper.rotational.generations) == ((1.0, 2.0, 2.0), 30, 50)
+    # a whole subsystem replaces the hierarchy's entries for it; dotted fields go on top of it
+    whole = SubsystemSettings(hz=12.0, horizon=2)
+    assert hierarchy_config("fast", rotational=whole).rotational == whole
+    assert hierarchy_config("fast", rotational=whole, rotational_horizon=4).rotational == SubsystemSettings(hz=12.0,
+                                                                                                          horizon=4)
+    assert set(FLAT_ALIASES.values()) == {f"{s}.{f.name}" for s in ("translational", "rotational")
+                                          for f in dataclasses.fields(SubsystemSettings)}
+    assert set(MPC_SETTINGS) == {*(f.name for f in dataclasses.fields(MPCConfig)), *FLAT_ALIASES,
+                                 *FLAT_ALIASES.values()}
+    for entries in HIERARCHIES.values():
+        assert set(entries) <= set(MPC_SETTINGS)
+
+
+def test_unknown_or_repeated_setting_names_raise():
+    for bad in ({"translational.qq": (1, 1, 1)}, {"yaw.q": (1, 1, 1)}, {"rotational.": 1}, {"q": (1, 1, 1)}):
+        with pytest.raises(ValueError, match=r"unknown MPC setting.*valid: .*'rotational\.hz'.*'rotational_hz'"):
+            HierarchicalMPC.settings_for(**bad)
+    with pytest.raises(ValueError, match="given twice"):
+        HierarchicalMPC.settings_for(**{"horizon": 3, "translational.horizon": 4})
+    with pytest.raises(ValueError, match="takes a SubsystemSettings"):
+        HierarchicalMPC.settings_for(rotational={"hz": 8.0})
