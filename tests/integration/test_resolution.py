@@ -41,7 +41,10 @@ def test_evaluate_resolves_once_and_builds_once_per_episode(counts, n_seeds):
     assert counts["mpc_built"] == n_seeds
 
 
-def test_the_cli_resolves_once(counts, tmp_path, capsys):
+def test_the_cli_resolves_once(counts, tmp_path, capsys, monkeypatch):
+    import agents.cli.evaluate
+
+    monkeypatch.setattr(agents.cli.evaluate, "prepare_kernels", lambda *a, **k: False)  # its example arguments
     code = cli_main(["evaluate", "--policy", "mpc/fast", "--policy-arg", "generations=2", "--seeds", "0-2",
                      "--duration", "0.5", "--workers", "1", "--no-plots", "--quiet", "--out", str(tmp_path)])
     assert code == 0
