@@ -29,14 +29,14 @@ class _Opaque:
 
 
 def _cost(subsystem: dynamics.Subsystem, fused: bool, n: int = 1, m: int = 1, hp: int = 1):
-    from quad_formation_env.config import make_config
+    from quad_formation_env.config import PublicConfig
 
     from .mpc import cost as mpc_cost
     from .predictors import NominalPredictor
 
     w = np.zeros(mpc_cost.N_W)
     w[mpc_cost.W_HP] = w[mpc_cost.W_HU] = hp
-    predictor = NominalPredictor(make_config("paper").public()) if fused else _Opaque()
+    predictor = NominalPredictor(PublicConfig()) if fused else _Opaque()
     z = np.zeros
     return mpc_cost.SubsystemCost(subsystem, predictor, z((n, 6)), z((n, 3)), z((n, 3)), z((n, hp, 6)), z((n, 3)),
                                   z((n, m, hp, 3)), z((n, m)), z((n, m)), w, z((2, 6)), z((2, 3)), z((2, 3)),

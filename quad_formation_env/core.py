@@ -202,6 +202,9 @@ PHYSICS = {True: (True, None), False: (None, True)}
 OP_STEP, OP_OBSERVE, OP_RESET = 0, 1, 2
 """What ``_core_kernel`` does."""
 
+ONE_MODE_SECONDS = 7.0
+"""Rough first-compile time of one action mode's kernels on a small machine (the announcement's)."""
+
 
 @njit(inline="always", **LEAF)
 def _reset_nb(c, sw, mask, spread, lo, hi):
@@ -323,13 +326,15 @@ class SwarmCore:
         self.reference_table = np.ascontiguousarray(np.concatenate([p, v, acc, att], axis=-1), dtype=np.float64)
         """(n_steps + H + 1, 12): trajectory position, velocity, acceleration, attitude reference per control step."""
         f = config.formation
-        self._offsets = np.ascontiguousarray(f.offsets_m, dtype=np.float64)
-        self._init_pos = np.ascontiguousarray(f.initial_positions_m, dtype=np.float64)
+        # Own copies of the config's arrays (which may or may not be read-only, e.g. after pickling): the
+        # kernels' argument types, and so their compiled specializations, do not depend on where a config came from.
+        self._offsets = np.array(f.offsets_m, dtype=np.float64)
+        self._init_pos = np.array(f.initial_positions_m, dtype=np.float64)
         self._consts = Consts(
             self.translational, self.action_low, self.action_high, self._plant, pack(config.params),
             config.attitude_gains.vector(), float(config.psi_ref_rad), config.limits.u_low.astype(np.float64),
             config.limits.u_high.astype(np.float64), self._h, self.n_substeps, self.n_steps, self.reference_table,
-            self._offsets, int(f.leader), np.ascontiguousarray(f.adjacency, dtype=np.bool_),
+            self._offsets, int(f.leader), np.array(f.adjacency, dtype=np.bool_),
             2.0 / (self.action_high - self.action_low), rewards.settings_vector(config),
             rewards.weights_vector(config.rewards),
             np.array([self.layout.slices[name].start for name in OBS_ORDER], dtype=np.int64), float(OBS_BOUND),
@@ -378,7 +383,7 @@ class SwarmCore:
         """The compiled entry point of ``_core_kernel`` for this core's types (compiled or loaded now)."""
         if self._kernel is None:
             specs = self.kernel_specs(parallel=False)
-            announce_if_cold("env", specs)
+            announce_if_cold("env", specs, seconds=ONE_MODE_SECONDS)
             dispatcher, args = specs[0]
             self._kernel = entry_point(dispatcher, *args)
         return self._kernel
@@ -413,7 +418,7 @@ class SwarmCore:
         Returns:
             ``observe(mask, zero_others)``, or with ``into_step`` the last step's dict.
         """
-        mask = np.ones(self.batch_size, bool) if mask is None else np.asarray(mask, dtype=bool).reshape(self.batch_size)
+        mask = self._mask(mask)
         if len(rngs) != self.batch_size:
             raise ValueError(f"need {self.batch_size} generators, got {len(rngs)}")
         spread = np.zeros((self.batch_size, self.n_quads, 3))
@@ -445,7 +450,7 @@ class SwarmCore:
         masked rows out, e.g. an autoreset) the other rows are undefined and the arrays are
         scratch the next such call overwrites: no M-sized allocation (fresh pages cost page
         faults) and no fill."""
-        mask = np.ones(self.batch_size, bool) if mask is None else mask
+        mask = self._mask(mask)
         if zero_others:
             out = self._outputs(np.zeros if not mask.all() else np.empty)  # no other rows: no fill
         else:
@@ -527,6 +532,12 @@ class SwarmCore:
                 f"({self.action_names[j]}); give a finite value in [{self.action_low[j]}, {self.action_high[j]}]"
             )
 
+    def _mask(self, mask: np.ndarray | None) -> np.ndarray:
+        """``(M,)`` C-contiguous bool: the kernels' entry point reads it with exactly that layout."""
+        if mask is None:
+            return np.ones(self.batch_size, dtype=bool)
+        return np.ascontiguousarray(mask, dtype=bool).reshape(self.batch_size)
+
     def _outputs(self, e=np.empty, shape: tuple[int, int] | None = None) -> Outputs:
         """Fresh output arrays; the clipped actions and the next alive mask (internal) reuse scratch.
         ``shape``: ``(M, N)`` of the fresh arrays instead of the core's (a reset's unused outputs: ``(0, 0)``)."""
@@ -547,8 +558,8 @@ class SwarmCore:
 def warmup_specs() -> list[tuple]:
     """``warmup``'s ``env`` group: the serial kernel of a core in each action mode, and the reference
     table's tilt kernel (``formation.attitude_reference``)."""
-    from .config import ACTION_MODES, make_config
+    from .config import ACTION_MODES
     from .dynamics import tilt_specs
 
     return tilt_specs() + [s for mode in ACTION_MODES
-                           for s in SwarmCore(make_config("paper", action_mode=mode)).kernel_specs(parallel=False)]
+                           for s in SwarmCore(EnvConfig(action_mode=mode)).kernel_specs(parallel=False)]

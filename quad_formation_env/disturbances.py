@@ -160,7 +160,7 @@ def spec(disturbance: Disturbance, effects: PlantEffects, substep_s: float) -> D
     scale = noise_scale(disturbance, substep_s)
     decay = math.exp(-substep_s / effects.gust_tau_s)
     std = float(effects.gust_std_mps)
-    return DisturbanceSpec(scale, np.asarray(effects.wind_mean_mps, dtype=np.float64), std, decay,
+    return DisturbanceSpec(scale, np.array(effects.wind_mean_mps, dtype=np.float64), std, decay,
                            std * math.sqrt(1.0 - decay * decay), bool(np.any(scale > 0)), std > 0)
 
 

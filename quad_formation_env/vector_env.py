@@ -353,7 +353,7 @@ def warmup_specs() -> list[tuple]:
 
     specs = []
     for mode in ACTION_MODES:
-        config = make_config("paper", action_mode=mode)
+        config = EnvConfig(action_mode=mode)
         core = SwarmCore(config, -(-PARALLEL_MIN_QUADS // config.n_quads), num_threads=1)
         specs += core.kernel_specs(parallel=True)[1:]
     m, n, a, f, b = 1, 1, 1, np.zeros((1, 1)), np.zeros((1, 1), dtype=bool)

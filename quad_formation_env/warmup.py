@@ -21,6 +21,7 @@ group ahead of time (container images, CI caches).
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import importlib.util
 import os
@@ -58,12 +59,12 @@ class Group:
 
 
 GROUPS = (
-    Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 12.0),
-    Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 15.0),
-    Group("mpc", "the MPC's and DE's kernels", "agents.kernels:mpc_specs", 13.0),
-    Group("rnn", "the RNN predictor's kernels", "agents.kernels:rnn_specs", 3.0),
-    Group("pid", "the PID's kernels", "agents.kernels:pid_specs", 1.0),
-    Group("rl", "the RL actor's kernels", "agents.kernels:rl_specs", 1.0),
+    Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 11.5),
+    Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 20.0),
+    Group("mpc", "the MPC's and DE's kernels", "agents.kernels:mpc_specs", 10.0),
+    Group("rnn", "the RNN predictor's kernels", "agents.kernels:rnn_specs", 3.5),
+    Group("pid", "the PID's kernels", "agents.kernels:pid_specs", 0.8),
+    Group("rl", "the RL actor's kernels", "agents.kernels:rl_specs", 0.9),
 )
 """Every group; those of ``agents`` (the controllers, a layer above this package, named by string)
 count only where it is importable."""
@@ -98,9 +99,11 @@ def cold(names: Iterable[str]) -> list[str]:
 _announced: set[str] = set()
 
 
-def announce_if_cold(name: str, specs: list[Spec] | None = None, file: TextIO | None = None) -> bool:
+def announce_if_cold(name: str, specs: list[Spec] | None = None, seconds: float | None = None,
+                     file: TextIO | None = None) -> bool:
     """Print one line on stderr before group ``name`` compiles, if ``specs`` (default: the whole group)
-    are not all cached; once per process and group. True when it printed."""
+    are not all cached; once per process and group. ``seconds``: the estimate to print (default: the
+    group's). True when it printed."""
     if name in _announced:
         return False
     group = groups().get(name)
@@ -109,7 +112,9 @@ def announce_if_cold(name: str, specs: list[Spec] | None = None, file: TextIO | 
     if all(is_cached(d, a) for d, a in specs):
         return False
     _announced.add(name)
-    title, seconds = (group.title, group.seconds) if group is not None else (f"the {name} kernels", 10.0)
+    title = group.title if group is not None else f"the {name} kernels"
+    if seconds is None:
+        seconds = group.seconds if group is not None else 10.0
     print(f"quad-formation: compiling {title} (first run only, ~{seconds:.0f} s; {HINT})", file=file or sys.stderr,
           flush=True)
     return True
@@ -178,6 +183,52 @@ def warm_up(names: Sequence[str] | None = None, workers: int = 1,
     if any(codes):
         raise RuntimeError(f"warm-up child processes failed (exit codes {codes})")
     return time.perf_counter() - t0
+
+
+_background: dict[str, subprocess.Popen] = {}
+_checked: set[str] = set()  # groups compile_in_background looked at (once per process)
+
+BACKGROUND_ENV = "QUAD_FORMATION_BACKGROUND_COMPILE"
+"""Set to ``0`` to keep ``compile_in_background`` from starting a process."""
+
+
+def compile_in_background(names: Sequence[str], file: TextIO | None = None) -> bool:
+    """Start compiling the cold groups among ``names`` in a child process, said on stderr, when this
+    process is itself about to compile the simulator (group ``env`` cold too): a controller built before
+    the env's first reset then finds its kernels compiled on the other core. Once per group and process;
+    ``wait_for_background`` joins the child before those kernels are used. True when it started one."""
+    names = [n for n in names if n not in _checked]
+    if os.environ.get(BACKGROUND_ENV, "1") == "0" or not names:
+        return False
+    _checked.update(names)
+    todo = [n for n in cold(names) if n not in _announced]
+    if not todo or not cold(["env"]):
+        return False
+    cmd = [sys.executable, "-m", __package__, "warmup", "--workers", "1", "--no-total", "--groups", ",".join(todo)]
+    try:
+        proc = subprocess.Popen(cmd, env=_child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return False
+    atexit.register(_stop, proc)
+    table = groups()
+    _background.update(dict.fromkeys(todo, proc))
+    _announced.update(todo)
+    print(f"quad-formation: compiling {', '.join(table[n].title for n in todo)} in a background process (first run "
+          f"only, ~{sum(table[n].seconds for n in todo):.0f} s; {HINT})", file=file or sys.stderr, flush=True)
+    return True
+
+
+def wait_for_background(names: Iterable[str]) -> None:
+    """Wait for the child process ``compile_in_background`` started for any of ``names`` (if any)."""
+    for n in names:
+        proc = _background.pop(n, None)
+        if proc is not None:
+            proc.wait()
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
 
 
 def prepare(names: Sequence[str], workers: int = 1, file: TextIO | None = None) -> bool:

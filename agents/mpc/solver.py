@@ -15,6 +15,7 @@ import numpy as np
 
 from quad_formation_env.dynamics import Subsystem
 from quad_formation_env.state import SUB_OUTPUT, wrap_angle
+from quad_formation_env.warmup import compile_in_background, wait_for_background
 
 from .. import de
 from .cost import SubsystemCost
@@ -56,6 +57,9 @@ class SubsystemMPC:
         self.warm_start, self.fused = bool(warm_start), bool(fused)
         self.hover_input = np.asarray(hover_input, dtype=float)
         self.dim = 3 * self.control_horizon
+        self.kernel_groups = ("mpc",) if hasattr(predictor, "compiled_params") and self.fused else ("mpc", "rnn")
+        """The warm-up groups this MPC's solves use (``quad_formation_env.warmup``)."""
+        compile_in_background(self.kernel_groups)  # first run only: on the other core while the env compiles
         self.last_problem: tuple | None = None
         """The latest DE problem ``(cost, low, high, init)`` (for benchmarks and debugging)."""
         self.reset()
@@ -81,6 +85,7 @@ class SubsystemMPC:
 
     def observe(self, idx: np.ndarray, x: np.ndarray) -> None:
         """Hand the measured transitions since this MPC's last solve to the predictor's learning hook."""
+        wait_for_background(self.kernel_groups)
         rows = self.has_prev[idx]
         known = idx[rows]
         if known.size:
@@ -94,6 +99,7 @@ class SubsystemMPC:
         Returns the plan ``(n, H_u, 3)`` (translational tilts projected onto the tilt disc) and info:
         ``cost``, ``penalty`` (n,), ``bad`` (n,) bool (infeasible or non-finite).
         """
+        wait_for_background(self.kernel_groups)
         n = len(idx)
         u_prev = self.prev_u[idx]
         cost = SubsystemCost(self.subsystem, self.predictor, x0, lag, u_prev, ref, comp, nb_pos, coll, comm,

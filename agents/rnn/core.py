@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from quad_formation_env.dynamics import SUBSYSTEMS, vertical_input, writable
+from quad_formation_env.dynamics import SUBSYSTEMS, readonly, vertical_input, writable
 from quad_formation_env.jit import JIT
 
 M1, M2, DELTA1, DELTA2, KAPPA = 0.5, 1.3, 0.1, 0.1, 0.4
@@ -275,7 +275,9 @@ def rnn_rollout_np(weights: RNNWeights, x0: np.ndarray, u_seq: np.ndarray) -> np
 
 def _rollout_args(weights: RNNWeights, x0: np.ndarray, u_seq: np.ndarray, out: np.ndarray) -> tuple:
     n, horizon = out.shape[:2]
-    return writable(x0).reshape(n, 6), writable(u_seq).reshape(n, horizon, 3), weights.packed, weights.consts, out
+    # the weights read-only whatever their origin (an unpickled copy is writable): one specialization
+    return (writable(x0).reshape(n, 6), writable(u_seq).reshape(n, horizon, 3), readonly(weights.packed),
+            readonly(weights.consts), out)
 
 
 def rollout_specs() -> list[tuple]:
