@@ -157,6 +157,7 @@ def _run(cmd: list[str]) -> tuple[subprocess.CompletedProcess, float]:
     return proc, time.perf_counter() - t0
 
 
+@pytest.mark.slow  # timing-sensitive (the kill must catch the node mid-episode): .ci/run runs it alone
 def test_a_study_survives_a_lost_node(serial, cluster, tmp_path):
     address, head_dir, node, node_dir = cluster
     _, err = serial.communicate(timeout=300)
