@@ -155,7 +155,7 @@ def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     return o2 + o4 - o1 - o3
 
 
-@inner
+@njit(inline="always", **JIT)
 def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
     """(xddot, yddot, zddot) [m/s^2] for velocities, thrust U1, eq. (1) inputs and wind [m/s]."""
     m = p[P_MASS]
@@ -163,7 +163,7 @@ def translational_accel_nb(xd, yd, zd, u1, ux, uy, uz, p, wx, wy, wz):
             (uz * u1 - p[10] * (zd - wz)) / m - p[P_G])
 
 
-@inner
+@njit(inline="always", **JIT)
 def rotational_accel_nb(phid, thetad, psid, u2, u3, u4, omega_r, p):
     """(phiddot, thetaddot, psiddot) [rad/s^2] for Euler rates, torques and rotor speed sum."""
     ixx, iyy, izz, jr = p[P_IXX], p[P_IYY], p[P_IZZ], p[P_JR]
@@ -204,7 +204,7 @@ def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
     return (s[1], ax, s[3], ay, s[5], az, s[7], a1, s[9], a2, s[11], a3)
 
 
-@inner
+@njit(inline="always", **JIT)
 def _axpy12(s, a, k):
     return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3], s[4] + a * k[4],
             s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7], s[8] + a * k[8], s[9] + a * k[9],
