@@ -1,11 +1,12 @@
 """The controllers' compiled kernels as ``quad_formation_env.warmup`` groups, and what each policy needs.
 
-Groups (``quad_formation_env.warmup.GROUPS`` names them): ``mpc`` (the DE-MPC's fused cost and
-generation loop, its scoring of externally predicted states, the DE's own kernels and the
-nominal rollout of the output compensation), ``rnn`` (the RNN predictor's rollout), ``pid`` (the
-attitude PD torques) and ``rl`` (the RL actors' dense network). Each ``*_specs`` function builds
-example arguments of the exact types the controllers pass (through the same constructors), so
-the warm-up compiles, and the cache check looks up, the very specializations a flight uses.
+Groups (``quad_formation_env.warmup.GROUPS`` names them): ``mpc`` (the nominal model's DE-MPC: the
+fused cost and generation loop, the nominal rollout of the output compensation), ``rnn`` (the
+DE-MPC with an RNN predictor: the scoring of predicted states, the DE's generation kernels, the
+RNN's rollout), ``pid`` (the attitude PD torques) and ``rl`` (the RL actors' dense network).
+Each ``*_specs`` function builds example arguments of the exact types the controllers pass
+(through the same constructors), so the warm-up compiles, and the cache check looks up, the very
+specializations a flight uses.
 
 ``prepare(policies, workers)``: the studies' command line compiles the cold groups of a run's
 policies before starting its workers (``quad_formation_env.warmup.prepare``).
@@ -43,31 +44,38 @@ def _cost(subsystem: dynamics.Subsystem, fused: bool, n: int = 1, m: int = 1, hp
                                   np.arange(n), fused)
 
 
-def mpc_specs() -> list[tuple]:
-    """The ``mpc`` group: fused cost and ``evolve`` loop, the unfused scoring path, the DE's kernels,
-    the nominal rollout of the compensation (both subsystems share every specialization)."""
+def _problem():
+    """A one-problem DE state of the types ``agents.de.minimize`` builds, its population and trials."""
     from . import de
-    from .mpc import cost as mpc_cost
 
-    n_prob, n_pop, config = 1, 2, de.DEConfig()
-    cost = _cost(dynamics.Subsystem.TRANSLATIONAL, fused=True)
-    dim = 3 * int(cost.w[mpc_cost.W_HU])
-    pop, low = np.zeros((n_prob, n_pop, dim)), np.zeros((n_prob, dim))
+    n_prob, n_pop = 1, 2
+    pop, low = np.zeros((n_prob, n_pop, 3)), np.zeros((n_prob, 3))
     rng_state = np.zeros(n_prob, dtype=np.uint64)
-    st = de.new_state(pop, np.zeros((n_prob, n_pop)), low, low.copy(), rng_state, np.zeros((2, n_prob)), config)
-    trial = np.zeros_like(pop)
-    return [(de._init_population, (pop, low, low, rng_state)),
-            *cost.kernel_specs(n_prob, n_pop, st),
-            *_cost(dynamics.Subsystem.TRANSLATIONAL, fused=False).kernel_specs(n_prob, n_pop),
-            (de.trials_nb, (st, trial)), (de.select_nb, (st, trial, np.zeros((n_prob, n_pop)), 1)),
+    st = de.new_state(pop, np.zeros((n_prob, n_pop)), low, low.copy(), rng_state, np.zeros((2, n_prob)), de.DEConfig())
+    return st, [(de._init_population, (pop, low, low, rng_state))]
+
+
+def mpc_specs() -> list[tuple]:
+    """The ``mpc`` group, the nominal model's DE-MPC: the DE's initial population, the fused cost and
+    ``evolve`` loop, the nominal rollout of the compensation (both subsystems share each specialization)."""
+    st, specs = _problem()
+    n_prob, n_pop, _ = st.pop.shape
+    return [*specs, *_cost(dynamics.Subsystem.TRANSLATIONAL, fused=True).kernel_specs(n_prob, n_pop, st),
             *dynamics.rollout_specs()]
 
 
 def rnn_specs() -> list[tuple]:
-    """The ``rnn`` group: the RNN predictor's compiled rollout."""
+    """The ``rnn`` group, the DE-MPC with an RNN predictor: the DE's initial population and generation
+    kernels (its Python loop), the scoring of predicted states, the RNN's compiled rollout."""
+    from . import de
     from .rnn.core import rollout_specs
 
-    return rollout_specs()
+    st, specs = _problem()
+    n_prob, n_pop, _ = st.pop.shape
+    trial = np.zeros_like(st.pop)
+    return [*specs, *_cost(dynamics.Subsystem.TRANSLATIONAL, fused=False).kernel_specs(n_prob, n_pop),
+            (de.trials_nb, (st, trial)), (de.select_nb, (st, trial, np.zeros((n_prob, n_pop)), 1)),
+            *rollout_specs()]
 
 
 def pid_specs() -> list[tuple]:

@@ -61,8 +61,8 @@ class Group:
 GROUPS = (
     Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 11.5),
     Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 20.0),
-    Group("mpc", "the MPC's and DE's kernels", "agents.kernels:mpc_specs", 10.0),
-    Group("rnn", "the RNN predictor's kernels", "agents.kernels:rnn_specs", 3.5),
+    Group("mpc", "the MPC's kernels", "agents.kernels:mpc_specs", 8.5),
+    Group("rnn", "the RNN-MPC's kernels", "agents.kernels:rnn_specs", 6.5),
     Group("pid", "the PID's kernels", "agents.kernels:pid_specs", 0.8),
     Group("rl", "the RL actor's kernels", "agents.kernels:rl_specs", 0.9),
 )

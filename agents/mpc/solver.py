@@ -57,7 +57,7 @@ class SubsystemMPC:
         self.warm_start, self.fused = bool(warm_start), bool(fused)
         self.hover_input = np.asarray(hover_input, dtype=float)
         self.dim = 3 * self.control_horizon
-        self.kernel_groups = ("mpc",) if hasattr(predictor, "compiled_params") and self.fused else ("mpc", "rnn")
+        self.kernel_groups = ("mpc",) if hasattr(predictor, "compiled_params") and self.fused else ("rnn",)
         """The warm-up groups this MPC's solves use (``quad_formation_env.warmup``)."""
         compile_in_background(self.kernel_groups)  # first run only: on the other core while the env compiles
         self.last_problem: tuple | None = None
