@@ -51,6 +51,8 @@ class Group:
     title: str
     specs: str
     seconds: float
+    after: str | None = None
+    """A group whose kernels this one's call: compiled first, in the same process (not twice)."""
 
     def kernels(self) -> list[Spec]:
         """The group's ``Spec`` list."""
@@ -60,7 +62,8 @@ class Group:
 
 GROUPS = (
     Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 11.5),
-    Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 20.0),
+    Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 15.0,
+          after="env"),
     Group("mpc", "the MPC's kernels", "agents.kernels:mpc_specs", 8.5),
     Group("rnn", "the RNN-MPC's kernels", "agents.kernels:rnn_specs", 6.5),
     Group("pid", "the PID's kernels", "agents.kernels:pid_specs", 0.8),
@@ -131,12 +134,19 @@ def compile_group(name: str) -> float:
 
 
 def balance(names: Sequence[str], workers: int) -> list[list[str]]:
-    """``names`` in at most ``workers`` lists of about equal estimated compile time (largest first)."""
+    """``names`` in at most ``workers`` lists of about equal estimated compile time (largest first); a group
+    goes into the list of the group it comes ``after``, behind it."""
     table = groups()
-    bins: list[tuple[float, list[str]]] = [(0.0, []) for _ in range(max(1, min(workers, len(names))))]
-    for n in sorted(names, key=lambda n: -table[n].seconds):
+    units: dict[str, list[str]] = {}
+    for n in names:
+        head = table[n].after if table[n].after in names else n
+        units.setdefault(head, []).append(n)
+    for unit in units.values():
+        unit.sort(key=lambda n: table[n].after is not None)
+    bins: list[tuple[float, list[str]]] = [(0.0, []) for _ in range(max(1, min(workers, len(units))))]
+    for unit in sorted(units.values(), key=lambda u: -sum(table[n].seconds for n in u)):
         i = min(range(len(bins)), key=lambda k: bins[k][0])
-        bins[i] = (bins[i][0] + table[n].seconds, bins[i][1] + [n])
+        bins[i] = (bins[i][0] + sum(table[n].seconds for n in unit), bins[i][1] + unit)
     return [b for _, b in bins if b]
 
 
