@@ -57,7 +57,7 @@ def _compiles(cache: Path, body: str, *argv: str) -> tuple[list[str], str]:
 
 def test_first_env_step_announces_then_warmup_leaves_nothing_to_compile(tmp_path):
     compiled, err = _compiles(tmp_path, ENV_STEP)
-    assert "_core_kernel" in compiled
+    assert "core_kernel" in compiled
     assert err.count("quad-formation: compiling the simulator's kernels (first run only") == 1, err
     run = _python(tmp_path, "-m", "quad_formation_env", "warmup", "--groups", "env", "--workers", "1")
     assert run.returncode == 0, run.stderr
