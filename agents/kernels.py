@@ -93,14 +93,27 @@ def rl_specs() -> list[tuple]:
     return [(dense._dense_forward_nb, (np.zeros((1, 1)), net.params, net.dims, net.acts, np.zeros((1, 1))))]
 
 
+def _env_groups(name: str) -> list[str]:
+    """The simulator's group of the action mode policy ``name`` declares (both when it declares none)."""
+    try:
+        from .presets import resolve
+
+        mode = resolve(name).env_overrides().get("action_mode")
+    except Exception:  # noqa: BLE001 -- a spec that does not resolve here: its flight will say why
+        mode = None
+    return {"translational": ["translational"], "thrust_torque": ["env"]}.get(str(mode), ["env", "translational"])
+
+
 def groups_for(policies: Iterable[str]) -> list[str]:
     """The warm-up groups flights of ``policies`` (preset names ``family[/hierarchy]``, their 0.x names or
-    ``sb3:PATH.zip``) compile: ``env`` and each family's; any other spec: every group."""
-    out = ["env"]
+    ``sb3:PATH.zip``) compile: the simulator in their action modes and each family's; any other spec:
+    every group."""
+    out = []
     for name in map(str, policies):
+        out += _env_groups(name)
         family = name.split("/")[0]
         if family.startswith("rnn_mpc"):
-            out += ["mpc", "rnn"]
+            out.append("rnn")
         elif family.startswith("mpc") or family.startswith("oracle_mpc"):
             out.append("mpc")
         elif family.startswith("pid"):

@@ -9,12 +9,12 @@
                                                       # compile every kernel ahead of time
 
 ``warmup`` compiles the numba kernels into numba's on-disk cache (``__pycache__`` next to the
-sources, or ``NUMBA_CACHE_DIR``) so that no later process compiles them: the simulator's
-(``env``), the vector env's parallel ones (``vector``) and, when the ``agents`` package is
-importable, the controllers' (``mpc``, ``rnn``, ``pid``, ``rl``); one line per group, then the
-total. Run it where the cache will be used (the same numba version, CPU and sources), e.g. as
-a step of a container image build or to fill a CI cache. ``--workers N`` compiles the groups in
-N processes (default: one per core).
+sources, or ``NUMBA_CACHE_DIR``) so that no later process compiles them: the simulator's in
+each action mode (``env``, ``translational``), the vector env's parallel ones (``vector``) and,
+when the ``agents`` package is importable, the controllers' (``mpc``, ``rnn``, ``pid``, ``rl``);
+one line per group, then the total. Run it where the cache will be used (the same numba version,
+CPU and sources), e.g. as a step of a container image build or to fill a CI cache. ``--workers N``
+compiles the groups in N processes (default: one per core).
 
 Bad arguments print one line and exit with code 2.
 """

@@ -168,7 +168,7 @@ class SwarmCore:
         """The compiled entry point of ``core_kernel`` for this core's types (compiled or loaded now)."""
         if self._kernel is None:
             specs = self.kernel_specs(parallel=False)
-            announce_if_cold("env", specs, seconds=ONE_MODE_SECONDS)
+            announce_if_cold("translational" if self.translational else "env", specs, seconds=ONE_MODE_SECONDS)
             dispatcher, args = specs[0]
             self._kernel = entry_point(dispatcher, *args)
         return self._kernel
@@ -340,11 +340,14 @@ class SwarmCore:
         return self.reference_table[: self.n_steps + 1, None, 0:3] + self._offsets
 
 
-def warmup_specs() -> list[tuple]:
-    """``warmup``'s ``env`` group: the serial kernel of a core in each action mode, and the reference
-    table's tilt kernel (``formation.attitude_reference``)."""
-    from .config import ACTION_MODES
+def warmup_specs(mode: str = "thrust_torque") -> list[tuple]:
+    """``warmup``'s ``env`` group: the serial kernel of a core in the ``thrust_torque`` action mode (the
+    env's default) and the reference table's tilt kernel (``formation.attitude_reference``)."""
     from .dynamics import tilt_specs
 
-    return tilt_specs() + [s for mode in ACTION_MODES
-                           for s in SwarmCore(EnvConfig(action_mode=mode)).kernel_specs(parallel=False)]
+    return tilt_specs() + SwarmCore(EnvConfig(action_mode=mode)).kernel_specs(parallel=False)
+
+
+def translational_specs() -> list[tuple]:
+    """``warmup``'s ``translational`` group: the serial kernel of a core in the ``translational`` mode."""
+    return SwarmCore(EnvConfig(action_mode="translational")).kernel_specs(parallel=False)

@@ -5,9 +5,9 @@ on-disk cache (``__pycache__`` next to the sources, or under ``NUMBA_CACHE_DIR``
 kernel's argument types, the CPU and the source: only the first run on a machine pays, and
 every later process loads the kernels in a fraction of a second.
 
-Kernels come in groups (``GROUPS``): ``env`` (the simulator, both action modes), ``vector`` (the
-batched step with the swarms in parallel, and the vector env's own kernels) and, when the
-``agents`` package is importable, its controllers' (``agents.kernels``). A group lists its kernels
+Kernels come in groups (``GROUPS``): ``env`` and ``translational`` (the simulator in each action
+mode), ``vector`` (the batched step with the swarms in parallel, and the vector env's own kernels)
+and, when the ``agents`` package is importable, its controllers' (``agents.kernels``). A group lists its kernels
 with example arguments of the exact types the package passes them (``Group.kernels``), so
 ``cold`` tells from numba's cache index alone whether a group would compile, and ``warm_up``
 compiles a group without running anything.
@@ -61,7 +61,9 @@ class Group:
 
 
 GROUPS = (
-    Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 11.5),
+    Group("env", "the simulator's kernels", "quad_formation_env.core:warmup_specs", 7.0),
+    Group("translational", "the simulator's kernels for translational actions",
+          "quad_formation_env.core:translational_specs", 4.5, after="env"),
     Group("vector", "the vector env's parallel kernels", "quad_formation_env.vector_env:warmup_specs", 15.0,
           after="env"),
     Group("mpc", "the MPC's kernels", "agents.kernels:mpc_specs", 8.5),

@@ -76,8 +76,21 @@ def test_warmup_rejects_unknown_groups(tmp_path):
 @pytest.mark.slow
 def test_warmup_of_the_controllers_leaves_their_flights_nothing_to_compile(tmp_path):
     """The groups' example arguments have the types real flights pass: after ``warmup`` nothing compiles."""
-    run = _python(tmp_path, "-m", "quad_formation_env", "warmup", "--groups", "env,mpc,rnn,pid,rl", "--workers", "2")
+    run = _python(tmp_path, "-m", "quad_formation_env", "warmup", "--groups", "env,translational,mpc,rnn,pid,rl",
+                  "--workers", "2")
     assert run.returncode == 0, run.stderr
     policies = ("pid", "pid/fast", "mpc", "mpc/fast", "rnn_mpc", "rnn_mpc/fast", "ppo")
     compiled, err = _compiles(tmp_path, FLIGHTS, *policies)
     assert compiled == [] and "quad-formation: compiling" not in err, compiled
+
+
+def test_a_run_warms_up_the_groups_of_its_policies_keeping_dependent_groups_together():
+    from agents.kernels import groups_for
+    from quad_formation_env.warmup import balance
+
+    assert groups_for(["pid"]) == ["translational", "pid"]  # the PID over the built-in attitude loop
+    assert groups_for(["mpc/fast"]) == ["env", "mpc"]
+    assert groups_for(["rnn_mpc"]) == ["translational", "rnn"]
+    assert set(groups_for(["package.module:attr"])) >= {"env", "translational", "mpc", "rnn", "pid", "rl"}
+    bins = balance(["env", "translational", "vector", "mpc", "rnn", "pid", "rl"], 2)
+    assert len(bins) == 2 and any(b[:1] == ["env"] and {"translational", "vector"} <= set(b) for b in bins)
