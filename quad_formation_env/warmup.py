@@ -206,7 +206,7 @@ BACKGROUND_ENV = "QUAD_FORMATION_BACKGROUND_COMPILE"
 
 def compile_in_background(names: Sequence[str], file: TextIO | None = None) -> bool:
     """Start compiling the cold groups among ``names`` in a child process, said on stderr, when this
-    process is itself about to compile the simulator (group ``env`` cold too): a controller built before
+    process is itself about to compile the simulator (a simulator group cold too): a controller built before
     the env's first reset then finds its kernels compiled on the other core. Once per group and process;
     ``wait_for_background`` joins the child before those kernels are used. True when it started one."""
     names = [n for n in names if n not in _checked]
@@ -214,7 +214,7 @@ def compile_in_background(names: Sequence[str], file: TextIO | None = None) -> b
         return False
     _checked.update(names)
     todo = [n for n in cold(names) if n not in _announced]
-    if not todo or not cold(["env"]):
+    if not todo or not cold(["env", "translational"]):
         return False
     cmd = [sys.executable, "-m", __package__, "warmup", "--workers", "1", "--no-total", "--groups", ",".join(todo)]
     try:
