@@ -177,7 +177,7 @@ def test_a_study_survives_a_lost_node(serial, cluster, tmp_path):
         done_at_kill, kill_s = None, float("nan")
         while study.poll() is None:
             done, now = len(list(out.glob("episodes/*.json"))), _fly_starts(node_dir)
-            if done >= 1 and now > seen:  # an episode written and one just started on the node: kill the node
+            if now > seen and done < N:  # an episode just started on the node, mid-study: kill the node
                 _kill_session(node.pid)
                 done_at_kill, node_flown, kill_s = done, now - node_before, time.perf_counter() - t0
                 break
