@@ -96,9 +96,10 @@ def is_cached(dispatcher: Any, args: Sequence[Any]) -> bool:
 
 
 def cold(names: Iterable[str]) -> list[str]:
-    """The groups among ``names`` with a kernel that would compile (names this installation lacks: skipped)."""
-    table = groups()
-    return [n for n in dict.fromkeys(names) if n in table and not all(is_cached(d, a) for d, a in table[n].kernels())]
+    """The groups among ``names`` with a kernel that would compile, in ``GROUPS`` order (names this
+    installation lacks: skipped)."""
+    wanted = set(names)
+    return [n for n, g in groups().items() if n in wanted and not all(is_cached(d, a) for d, a in g.kernels())]
 
 
 _announced: set[str] = set()
