@@ -1,4 +1,4 @@
-"""Excitation for identification data (issue 12, DESIGN section 7): ``DitheredPID``.
+"""Excitation for identification data: ``DitheredPID``.
 
 The cascaded PID with a random-telegraph dither, drawn from its own generator (never from the env's
 noise stream), on thrust, tilt set points and torques, and open-loop segments whose inputs do not

@@ -1,7 +1,7 @@
 """Settings of the hierarchical DE-MPC (``agents.mpc``): ``MPCConfig`` with one ``SubsystemSettings`` per
 subsystem, the named hierarchies, the override names and the derived weights (move units, LQR terminal cost).
 
-Hierarchies (``HIERARCHIES``, DESIGN section 7). The translational DE-MPC always runs at the
+Hierarchies (``HIERARCHIES``). The translational DE-MPC always runs at the
 paper's f_s = 4 Hz (``translational.hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16); the inner loop is
 
 - ``"builtin"`` (default): the env's built-in attitude loop at the physics rate (``translational``
