@@ -19,111 +19,26 @@ from .state import STATE_DIM
 
 
 class QuadFormationParallelEnv(ParallelEnv):
-    """Leader-follower formation flight of N quadrotors (RNN-based MPC paper, IJAE 2019, article 7272387).
+    """Leader-follower formation flight of N quadrotors as a PettingZoo ``ParallelEnv``.
 
-    ## Description
+    Build it with ``quad_formation_env.parallel_env(scenario, **overrides)``, whose docstring
+    is the environment's specification (agents, action modes and spaces, observations,
+    rewards, infos, episode end, arguments, version history). The constructor takes the
+    same arguments: ``QuadFormationParallelEnv(scenario="paper", render_mode=None, *,
+    config=None, max_cycles=None, normalized_actions=False, **overrides)``.
 
-    N quadrotors, each a translational and a rotational subsystem (paper eqs. 1-6,
-    Table 1), fly a leader-follower formation: the leader tracks a reference
-    trajectory (paper preset: the helix ``x = 5 cos(pi t/4), y = 5 sin(pi t/4),
-    z = 0.5 t``), every follower keeps its offset to the leader (Remark 1). The
-    simulated plant adds configurable aerodynamic drag, rotor gyroscopic coupling,
-    wind gusts, mass/inertia deviations and white-noise disturbances (section 7.2)
-    that the nominal model of ``env.public_config`` lacks. RK4 at ``physics_hz``
-    (100 Hz) with inputs held over each control period (``control_hz``, 4 Hz).
+    Attributes for policies: ``env.public_config`` (``PublicConfig``: nominal ``QuadParams``,
+    ``Limits``, rates, formation, trajectory), ``env.layout`` (the observation slices),
+    ``env.state()`` and ``env.state_space`` (the global state for centralized critics).
 
-    | | |
-    |---|---|
-    | Agents | ``quad_0 ... quad_{N-1}`` (paper: N = 5, leader ``quad_2``) |
-    | Action shape | (4,) ``thrust_torque``; (3,) ``translational`` |
-    | Observation shape | (``env.layout.size``,) float32 (69 for the paper preset) |
-    | Import | ``quad_formation_env.parallel_env(scenario="paper")`` |
+    Attributes for the harness only, never for policies: ``env.config`` (the ``EnvConfig``,
+    plant effects included), ``env.physical_state`` ((N, 12) float64 true states),
+    ``env.references`` ((N, 3) references of every quad), ``env.time_s``.
 
-    ## Action Space
-
-    Physical units, hard limits (Table 2); finite out-of-range values are clipped and
-    reported (``infos[a]["action_clipped"]``), non-finite values raise ``ValueError``.
-    With ``normalized_actions=True`` every action space is ``Box(-1, 1, (A,))`` instead and
-    ``a_phys = mid + half * clip(a, -1, 1)`` (as the Gymnasium ids), clipping reported the same way.
-
-    - ``thrust_torque`` (default): ``Box(limits.u_low, limits.u_high, (4,))`` =
-      ``[U1 in [0, 60] N, U2, U3 in [-50, 50] N m, U4 in [-10, 10] N m]``.
-    - ``translational``: ``Box([U1_lo, -1, -1], [U1_hi, 1, 1], (3,))`` = ``[U1, u_x, u_y]``
-      of eq. (1); a built-in PD attitude loop (``attitude.py``) tracks the tilt they
-      imply with ``psi_r`` at the physics rate.
-
-    ## Observation Space
-
-    ``Box(-1e6, 1e6, (D,), float32)``; named slices in ``env.layout``
-    (``env.layout.get(obs, "position_error")``); entries sanitized and clipped, so
-    always finite and inside the space.
-
-    | part | size | meaning [units] |
-    |---|---|---|
-    | state | 12 | own state ``[x, xdot, y, ydot, z, zdot, phi, phidot, theta, thetadot, psi, psidot]`` |
-    | ref_position, ref_velocity, ref_acceleration | 3 each | own reference r_i(k) [m], trajectory v, a |
-    | position_error | 3 | r_i(k) - p_i(k) [m] |
-    | preview | 3 H | r_i(k+j) - p_i(k), j = 1..H (H = preview_steps) [m] |
-    | attitude_ref | 3 | (phi_r, theta_r, psi_r) from eq. (1) [rad] |
-    | neighbor_rel_position / _velocity | 3 (N-1) each | other quads relative to own, zero beyond D_com |
-    | neighbor_mask | N-1 | 1 if within D_com |
-    | leader_flag, offset, time_left | 1, 3, 1 | leader indicator, formation offset [m], fraction of scenario left |
-
-    ## Rewards
-
-    Per agent, the sum of weighted terms (``rewards.py``, weights ``config.rewards``):
-    position, velocity and attitude tracking (squared errors), action change
-    (normalized), collision (neighbours closer than D_safe, eq. 8), communication
-    (graph neighbours farther than D_com, eqs. 9/16), state-constraint violations
-    (Table 2) and a crash penalty. Each term is in ``infos[a]["reward_<term>"]`` (``rewards.INFO_REWARD_KEYS``).
-
-    ## Starting State
-
-    Hovering at rest at ``formation.initial_positions_m`` (paper: [0,5,0], [10,5,0],
-    [5,0,0], [0,-5,0], [10,-5,0] m) plus a seeded Gaussian spread of
-    ``initial_position_std_m`` (0.1 m), zero attitude and rates.
-
-    ## Episode End
-
-    - ``terminated`` (that agent only): crash, i.e. ``|phi|`` or ``|theta|`` beyond
-      ``limits.tilt_crash_rad`` (pi/2), non-finite or huge state (physics blow-up),
-      leaving the arena, or physical contact when ``terminate_on_contact``. The reason
-      is ``infos[a]["crash_reason"]`` (an int code, names in ``CRASH_REASONS``). A done agent's
-      state is frozen; actions for it are ignored;
-      it stays visible in the others' observations but no longer counts for their collision
-      and communication terms. Once the leader is done, followers track the desired path
-      ``p_traj + offset_i`` instead of its frozen position.
-    - ``truncated`` (all live agents): the scenario's end, ``duration_s`` (50 s =
-      200 control steps in the paper preset).
-
-    ## Arguments
-
-    ``QuadFormationParallelEnv(scenario="paper", render_mode=None, *, config=None,
-    max_cycles=None, normalized_actions=False, **overrides)``: a preset name of
-    ``config.SCENARIOS`` and any ``EnvConfig`` field (``make_config``), or a ready ``config``;
-    ``max_cycles`` sets ``duration_s = max_cycles / control_hz``; ``render_mode`` "rgb_array"
-    or "human". Unknown keywords and values of the wrong type raise ``TypeError``, invalid
-    values ``ValueError``, here.
-
-    ``infos[agent]`` holds numeric leaves only (so torchrl, RLlib and SuperSuit take it as is):
-    ``reward_position`` ... ``reward_crash`` (float, each weighted term; they sum to the reward),
-    ``applied_action`` ((4,) [U1..U4] applied; the period mean in ``translational`` mode),
-    ``action_clipped`` (bool), ``collisions``, ``comm_losses``, ``violations`` (int counts),
-    ``crash_reason`` (int code, 0 = none; ``CRASH_REASONS[code]`` is its name), ``time_s``, and
-    for evaluation ``ref_position``, ``path_position`` (trajectory + offset), ``attitude_ref``
-    ((3,) float64 each). An agent that is done gets no infos entry after its last step.
-    Harness-only attributes: ``env.config`` (with plant effects), ``env.physical_state``
-    ((N, 12) float64 copy), ``env.references`` ((N, 3) references of every quad),
-    ``env.time_s``. Policies get ``env.public_config``. Randomness: every draw comes from
-    ``env.np_random``, seeded by ``reset(seed)``: at reset the initial spread, then one 64-bit
-    disturbance key; the white noise and the gust of the episode are counter-based streams of
-    that key on the physics-substep grid (``disturbances``), so a seed gives the same
-    disturbances whatever the actions, the control rate or the batch size.
-
-    ## Version History
-
-    - v0: initial release; 0.2.0: flat numeric infos (``reward_<term>`` keys, int ``crash_reason``),
-      ``normalized_actions``.
+    Randomness: every draw comes from ``env.np_random``, seeded by ``reset(seed)``: at reset
+    the initial spread, then one 64-bit disturbance key; the white noise and the gust of the
+    episode are counter-based streams of that key on the physics-substep grid, so a seed gives
+    the same disturbances whatever the actions, the control rate or the batch size.
     """
 
     metadata = {"name": "quad_formation_v0", "render_modes": ["human", "rgb_array"], "render_fps": 4,

@@ -191,9 +191,13 @@ class Disturbance:
     """
 
     translational_mps: float = 0.5
+    """Std of the increment of xdot, ydot, zdot over one ``period_s`` [m/s]."""
     rotational_radps: float = 0.3
+    """Std of the increment of phidot, thetadot, psidot over one ``period_s`` [rad/s]."""
     period_s: float = 0.25
+    """Reference period T the intensities refer to [s] (the paper's sampling period)."""
     enabled: bool = True
+    """False: no white noise at all."""
 
     def __post_init__(self) -> None:
         _check_finite(self)
@@ -229,21 +233,21 @@ def pack(params: QuadParams, effects: PlantEffects | None = None) -> np.ndarray:
 
 @dataclass(frozen=True)
 class AttitudeGains:
-    """PD gains of the attitude loop (angular-acceleration units, scaled by the nominal
-    inertia into torques): ``alpha = kp (ref - angle) - kd rate``.
+    """PD gains of the built-in attitude loop, in angular-acceleration units (scaled by the
+    nominal inertia into torques): ``alpha = kp (ref - angle) - kd rate`` per axis
+    (phi, theta, psi).
 
-    Defaults: natural frequency 10 rad/s, critically damped, for roll and pitch; 7.1 rad/s
-    (damping 1.06) for yaw. Tuned with the PID over this loop (preset ``pid``) on the paper scenario, seeds 100-102
-    (never the evaluation seeds 0-9): natural frequencies 4-12 rad/s x damping 0.7 / 1 x outer
-    gains; IAE falls from 14.7 (the first release's 4 rad/s) to 1.55 at 10 rad/s with 102 of
-    3000 rate samples beyond Table 2; 12 rad/s gains < 0.1 IAE for ~25 % more violations, and
-    damping 0.7 trades lower IAE for 2-3x the violations. The torques saturate at Table 2 for
-    tilt errors above ~0.12 rad. ``max_tilt_rad`` caps the commanded tilt.
+    The defaults give roll and pitch a natural frequency of 10 rad/s, critically damped, and
+    yaw 7.1 rad/s (damping 1.06); with them the torques saturate at Table 2 for tilt errors
+    above about 0.12 rad. How they were chosen is in the project's design notes.
     """
 
     kp: tuple[float, float, float] = (100.0, 100.0, 50.0)
+    """Proportional gains (phi, theta, psi) [1/s^2]."""
     kd: tuple[float, float, float] = (20.0, 20.0, 15.0)
+    """Derivative gains (phi, theta, psi) [1/s]."""
     max_tilt_rad: float = 0.6
+    """Cap on the commanded tilt |phi_r|, |theta_r| [rad]."""
     max_rate_radps: float | None = None
     """If set, each angle error is clamped to ``max_rate kd / kp`` so the PD's implied rate setpoint
     ``(kp / kd) e`` stays within it (a P-angle / PD-rate cascade with a saturated rate setpoint)."""
