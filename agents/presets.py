@@ -125,6 +125,12 @@ register("mpc/oracle", "agents.lab.oracle:OracleMPC", {}, harness_only=True,
 register("rnn_mpc/identified", "agents.lab.identified:IdentifiedRNNMPC", {}, harness_only=True,
          label="RNN-DE-MPC identified on this plant (reference, harness only)",
          summary="the shipped identification recipe run on the episode's own plant, then RNN-DE-MPC")
+register("mpc/exact", "agents.mpc.reference:ExactMPC", {"hierarchy": "builtin"}, harness_only=True,
+         requires=("casadi",), label="MPC, exact solver (DE + IPOPT multi-start; reference, harness only)",
+         summary="mpc with each DE solve followed by CasADi/IPOPT from several starts, best by the same cost")
+register("mpc/fast-exact", "agents.mpc.reference:ExactMPC", {"hierarchy": "fast"}, harness_only=True,
+         requires=("casadi",), label="MPC (20 Hz rotational MPC), exact solver (reference, harness only)",
+         summary="mpc/fast with both DE-MPCs' solves followed by CasADi/IPOPT multi-start")
 
 
 def _load_object(entry_point: str) -> Any:

@@ -62,6 +62,10 @@ class SubsystemMPC:
         compile_in_background(self.kernel_groups)  # first run only: on the other core while the env compiles
         self.last_problem: tuple | None = None
         """The latest DE problem ``(cost, low, high, init)`` (for benchmarks and debugging)."""
+        self.refine = None
+        """None, or ``refine(cost, low, high, init, result) -> (n, D)``: called after the DE with its
+        ``de.DEResult``, returns the solutions used instead of ``result.x`` (a second solver, e.g. the
+        exact-solver reference ``agents.mpc.reference``)."""
         self.reset()
 
     def reset(self) -> None:
@@ -114,7 +118,7 @@ class SubsystemMPC:
             init = np.stack(seeds, axis=1)
         self.last_problem = (cost, low, high, init)
         res = de.minimize(cost, low, high, rng, self.de_config, init=init)
-        best = np.ascontiguousarray(res.x)
+        best = np.ascontiguousarray(res.x if self.refine is None else self.refine(cost, low, high, init, res))
         final = cost(best[:, None, :])[:, 0]
         penalty = cost.last_penalty[:, 0].copy()
         bad = ~np.isfinite(final) | (penalty > self.infeasible_penalty)
