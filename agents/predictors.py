@@ -1,4 +1,4 @@
-"""Prediction models for the MPC behind one protocol (paper sections 3-5, DESIGN section 7).
+"""Prediction models for the MPC behind one protocol (paper sections 3-5).
 
 The MPC asks a :class:`Predictor` for the subsystem states at the end of each control
 period of the horizon, for a batch of candidate input sequences that all start from

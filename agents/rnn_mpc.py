@@ -40,13 +40,8 @@ from .rnn import SUBSYSTEMS, AdaptConfig, OnlineAdapter, RNNWeights, rnn_rollout
 from .weights_io import load_weights
 
 ADAPT_DEFAULT = False
-"""RNN-DE-MPC ships with the online law (eq. 27) **off**. Measured on the tuning seeds 100-103 (paper
-scenario, default "builtin" hierarchy, the law with 8-period error averaging and a 2-sigma dead-zone,
-``AdaptConfig()``): IAE 1.203 (on) vs 1.204 (off) with the paper preset's plant effects, 1.213 vs 1.187
-at effects x2 (off better on 3 of 4 seeds). The plain discretized law (no averaging, no dead-zone) was
-worse everywhere (previous MPC defaults, seeds 100-107: 1.123 vs 0.986 at x1, 1.302 vs 1.205 at x2): the
-one-step error it learns from is mostly white noise. DESIGN section 7: it ships enabled only if it
-measurably helps; it does not. ``adapt=True`` switches it on."""
+"""Whether RNN-DE-MPC runs the online law (eq. 27) by default: off (``adapt=True`` switches it
+on; the measurements behind the default are in the design notes)."""
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """Where the shipped RNN weights live (``rnn_<subsystem>.safetensors`` + ``.json``)."""
 

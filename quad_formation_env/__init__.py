@@ -60,7 +60,7 @@ def parallel_env(scenario: str = "paper", render_mode: str | None = None, **over
     | | |
     |---|---|
     | Agents | ``quad_0 ... quad_{N-1}``; paper preset: N = 5, leader ``quad_2`` |
-    | Action space | ``Box((4,))`` ``thrust_torque`` (default), ``Box((3,))`` ``translational``; ``Box(-1, 1)`` with ``normalized_actions=True`` |
+    | Action space | (4,) ``thrust_torque`` (default) or (3,) ``translational``, float32, physical units |
     | Observation space | ``Box(-1e6, 1e6, (32 + 3 H + 7 (N - 1),), float32)``: (69,) for the paper preset |
     | State space | ``Box(-1e6, 1e6, (15 N + 1,), float32)``: (76,) for the paper preset |
     | Episode | 200 control steps of 0.25 s (paper preset) |
@@ -80,10 +80,14 @@ def parallel_env(scenario: str = "paper", render_mode: str | None = None, **over
     a wrong shape or dtype raises ``ValueError``. ``action_space(a)`` returns the same object on
     every call.
 
-    | ``action_mode`` | shape | entries [units] | bounds |
-    |---|---|---|---|
-    | ``thrust_torque`` (default) | (4,) float32 | ``[U1, U2, U3, U4]``: total thrust [N], roll and pitch inputs (torques ``l U2``, ``l U3`` through the arm l), yaw torque [N m] | ``[0, -50, -50, -10]`` to ``[60, 50, 50, 10]`` |
-    | ``translational`` | (3,) float32 | ``[U1, u_x, u_y]`` of eq. (1): thrust [N] and the horizontal thrust directions [-] | ``[0, -1, -1]`` to ``[60, 1, 1]`` |
+    | ``action_mode`` | shape | entries | low | high |
+    |---|---|---|---|---|
+    | ``thrust_torque`` (default) | (4,) | ``[U1, U2, U3, U4]`` | ``[0, -50, -50, -10]`` | ``[60, 50, 50, 10]`` |
+    | ``translational`` | (3,) | ``[U1, u_x, u_y]`` of eq. (1) | ``[0, -1, -1]`` | ``[60, 1, 1]`` |
+
+    U1 is the total thrust [N]; U2, U3 the roll and pitch inputs (the torques are ``l U2``,
+    ``l U3`` through the arm l); U4 the yaw torque [N m]; ``u_x``, ``u_y`` the horizontal
+    components of the thrust direction (dimensionless).
 
     In ``translational`` mode a built-in attitude PD (``config.attitude_gains``) tracks the
     tilt that ``u_x``, ``u_y`` imply, with ``psi_r``, at the physics rate (the paper's outer
@@ -101,7 +105,7 @@ def parallel_env(scenario: str = "paper", render_mode: str | None = None, **over
 
     | part | size | meaning [units] |
     |---|---|---|
-    | ``state`` | 12 | own state ``[x, xdot, y, ydot, z, zdot, phi, phidot, theta, thetadot, psi, psidot]`` [m, m/s, rad, rad/s] |
+    | ``state`` | 12 | own state ``[x, xdot, y, ydot, z, zdot, phi, phidot, theta, thetadot, psi, psidot]`` |
     | ``ref_position`` | 3 | own reference position r_i(k) [m] (Remark 1) |
     | ``ref_velocity``, ``ref_acceleration`` | 3 each | the trajectory's velocity [m/s] and acceleration [m/s^2] |
     | ``position_error`` | 3 | r_i(k) - p_i(k) [m] |
@@ -166,12 +170,19 @@ def parallel_env(scenario: str = "paper", render_mode: str | None = None, **over
 
     | argument | meaning |
     |---|---|
-    | ``scenario`` | a preset of ``SCENARIOS``: ``paper``, ``paper_nominal`` (plant = nominal model), ``tracking`` (one quad), ``figure_eight``, ``waypoints``, ``line``, ``v``, ``grid`` |
+    | ``scenario`` | a preset of ``SCENARIOS`` (listed below) |
     | ``render_mode`` | None, ``"rgb_array"`` (``render()`` returns an (H, W, 3) uint8 frame) or ``"human"`` |
     | ``normalized_actions`` | True: ``Box(-1, 1)`` action spaces (default False) |
     | ``max_cycles`` | episode length in control steps (sets ``duration_s = max_cycles / control_hz``) |
     | ``config`` | a ready ``EnvConfig`` instead of a preset |
-    | ``**overrides`` | any ``EnvConfig`` field: ``action_mode``, ``control_hz``, ``physics_hz``, ``duration_s``, ``d_safe_m``, ``d_com_m``, ``preview_steps``, ``effects``, ``disturbance``, ``rewards``, ``formation`` / ``trajectory`` (objects or names), ``n_quads`` (with ``line``, ``v``, ``grid``) ... (``make_config``) |
+    | ``**overrides`` | any ``EnvConfig`` field (``make_config``), e.g. ``action_mode``, ``duration_s`` |
+
+    Scenarios: ``paper``, ``paper_nominal`` (plant = nominal model), ``tracking`` (one quad),
+    ``figure_eight``, ``waypoints``, ``line``, ``v``, ``grid`` (these three take any
+    ``n_quads``). Frequent overrides: ``action_mode``, ``control_hz``, ``physics_hz``,
+    ``duration_s``, ``d_safe_m``, ``d_com_m``, ``preview_steps``, ``effects``
+    (``PlantEffects``), ``disturbance`` (``Disturbance``), ``rewards`` (``RewardWeights``),
+    ``formation`` and ``trajectory`` (objects or names), ``n_quads``.
 
     Unknown keywords and values of the wrong type raise ``TypeError`` naming the valid ones,
     invalid values ``ValueError`` (a fixed formation given another ``n_quads``, a

@@ -1,6 +1,6 @@
 """Formation shapes, leader and offsets, communication topology, per-agent references.
 
-Remark 1 and DESIGN section 5: the leader tracks the trajectory; follower i tracks
+Remark 1: the leader tracks the trajectory; follower i tracks
 ``p_leader(k) + offset_i``, and its horizon preview is
 ``p_leader(k) + offset_i + (p_traj(k+j) - p_traj(k))`` (the leader's actual position
 as trace point plus the known trajectory's feed-forward). The attitude reference is

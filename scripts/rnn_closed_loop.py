@@ -1,6 +1,6 @@
-"""Closed-loop check of the identified RNN (issue 12): MPC, RNN-DE-MPC (online law off / on), oracle MPC.
+"""Closed-loop check of the identified RNN: MPC, RNN-DE-MPC (online law off / on), oracle MPC.
 
-The README's table ("What the RNN learns here") comes from::
+The closed-loop table of the design notes (what the RNN learns) comes from::
 
     python scripts/rnn_closed_loop.py --seeds 0-9 --scales 0,1,2 --identify 0,2 --out results/rnn_closed_loop.json
 

@@ -1,12 +1,12 @@
-"""Regenerate the MPC weight-robustness sweep (issue 11): IAE over q_velocity x rho on seeds 100-104.
+"""Regenerate the MPC weight-robustness sweep: IAE over q_velocity x rho on seeds 100-104.
 
     python scripts/sweep_mpc_weights.py [--policy mpc] [--terminal-scales default,0] [--seeds 100-104]
                                         [--out results/weight_sweep]
 
 writes ``weight_sweep.json`` and ``weight_sweep_table.md`` into ``--out`` and prints the table
 (``agents.lab.weight_sweep``). A setting whose mean IAE exceeds 2x the best of its terminal scale
-is marked diverged. About 2.5 s of CPU per MPC episode here: the default (2 terminal scales x 12
-settings x 5 seeds) takes ~5 min of CPU; run it under ``nice``.
+is marked diverged. The default (2 terminal scales x 12 settings x 5 seeds) is 120 MPC episodes;
+run it under ``nice``.
 """
 
 from __future__ import annotations

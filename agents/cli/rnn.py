@@ -1,4 +1,4 @@
-"""``quad-formation train-rnn`` and ``quad-formation predict-report`` (issues #5, #12).
+"""``quad-formation train-rnn`` and ``quad-formation predict-report``.
 
 ``train-rnn`` fits one ``DynamicalRNN`` per subsystem (``agents.lab.rnn_training.train_rnn``)
 on the PID data set and writes ``<out>/rnn_translational.{safetensors,json}`` and

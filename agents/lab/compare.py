@@ -1,4 +1,4 @@
-"""Controller comparison, model-mismatch sweep and generalization runs (DESIGN section 8).
+"""Controller comparison, model-mismatch sweep and generalization runs.
 
 Three experiments over ``agents.lab.evaluation.evaluate`` (common random numbers: every
 policy sees the same initial spread and disturbance realization for a given seed):
@@ -24,15 +24,10 @@ saved runs. The JSON also records the package versions and the machine (``enviro
   whose attitude loop runs at the same rate (``agents.lab.tables.hierarchy_table``: loops and
   rates, IAE, the IAE ratio paired by seed with a 95 % interval, violations beside it).
 
-Default sizes. Measured on the shared 2-core machine at a 1-minute load of about 10 (issue 11,
-``quad-formation compare --seeds 0-9``): 170 s of episodes for the first table (40 episodes: the
-built-in-loop MPCs ~5 s each, the PID and PPO ~1 s) and 346 s for the second (30 episodes: the
-20 Hz hierarchies ~15 s each), 549 s in all with figures; ``compare`` therefore defaults to 2 seeds
-(``COMPARE_SEEDS``: about 105 s of episodes plus start-up and figures, within 3 minutes at that
-load). The sweep and the generalization run default to 3 seeds (``DEFAULT_SEEDS``) and are meant
-for ``nice`` background runs.
-Fig. 9 (``prediction_figure``) trains a feed-forward baseline, 1-3 minutes here, so
-``compare`` computes it only when asked (``--fig9``) and otherwise reuses a current one.
+Default sizes: ``compare`` flies 2 seeds (``COMPARE_SEEDS``), the sweep and the generalization
+run 3 (``DEFAULT_SEEDS``); the paper's evaluation is ``--seeds 0-9``. Fig. 9
+(``prediction_figure``) trains a feed-forward baseline, so ``compare`` computes it only when
+asked (``--fig9``) and otherwise reuses a current one.
 
 CLI: ``quad-formation compare | sweep | generalize`` (``agents.cli.compare``). Tables:
 ``agents.lab.tables``; figures: ``agents.lab.plots``; provenance: ``agents.lab.provenance``.

@@ -1,9 +1,9 @@
-"""PID-driven training data for the RNN predictors (paper section 7.1, DESIGN section 7).
+"""PID-driven training data for the RNN predictors (paper section 7.1).
 
 A single quadrotor (the ``tracking`` scenario's plant: the paper's ``PlantEffects`` and
 white-noise disturbances on) is flown by ``agents.pid.CascadedPID`` (gain set ``"datagen"``:
-gentler than ``"tuned"`` and rate-limited, which keeps 95 % of the samples inside Table 2
-against 57 % with ``"tuned"``) in the env's ``thrust_torque`` mode, so every input is
+gentler than ``"tuned"`` and rate-limited, so that most samples stay inside Table 2) in the
+env's ``thrust_torque`` mode, so every input is
 constant over its control period (the cleanest case for a discrete-time model). The
 reference is a **random step sequence** (``RandomSteps``): each target position is held for
 ``U(5, 15)`` s, the next target is the previous one plus ``U(-max_step_m, max_step_m)`` per
@@ -42,19 +42,16 @@ white noise (0.3 rad/s std kick per period), so they are **not clipped** (clippi
 make the sequences disagree with the dynamics); ``state_in_limits`` flags the samples and
 ``metadata["fraction_in_limits"]`` reports the share. Filter on it if needed.
 
-Default size (``quad-formation generate-data --seed 0``): 12 episodes x 400 steps = 1200 s,
-splits 8 / 2 / 2, 95.3 % of the samples inside Table 2, no episode rejected, a 0.7 MB file,
-about 6 s of CPU; nominal one-step RMSE 0.367 (trapezoid) vs 0.377 (start of step) vs
-0.450 (commanded), mostly the white noise itself.
+Default size of the plain set (``--preset plain``): 12 episodes x 400 steps = 1200 s, splits
+8 / 2 / 2.
 
 **The identification set** (``DataConfig.dithered()``, ``generate-data`` default, written to
-``data/pid_dithered.npz``; issue 12): the same PID (``excitation.DitheredPID``) plus a PRBS-like
+``data/pid_dithered.npz``): the same PID (``excitation.DitheredPID``) plus a PRBS-like
 dither at 20 % of range on thrust, tilt set points and torques, drawn from its own generator
 (independent of the noise), tilts up to the MPC's 0.6 rad, noise at 0.5 / 1 / 1.5 x the paper's
 (``noise_scale (E,)``), and open-loop segments (``open_loop (E, T)``: 3 periods every 3 s from a calm
 state) whose inputs do not react to the noise inside them; ``dither (E, T, 6)`` holds the dither
-applied. 24 x 100 s, splits 16 / 4 / 4, ~82 % of the samples inside Table 2, 10.5 % open loop, no
-episode redrawn, ~15 s of CPU. The plain set (``--preset plain``, ``data/pid_steps.npz``) stays for
+applied. 24 x 100 s, splits 16 / 4 / 4. The plain set (``--preset plain``, ``data/pid_steps.npz``) stays for
 comparison.
 
 Determinism: everything follows from ``seed`` through ``numpy.random.SeedSequence``; the
@@ -163,14 +160,14 @@ class DataConfig:
     open_loop_periods: int = 3
     """Length of an open-loop segment: the PID's U1 is held, its torques act in the first period only, then
     zero torque; the dither goes on. Inside a segment the inputs do not react to the noise (the windows that
-    may carry a multi-step loss, ``DESIGN`` section 7)."""
+    may carry a multi-step loss)."""
     env_overrides: dict[str, Any] = field(default_factory=dict)
     """Extra ``make_config`` fields for the plant (e.g. ``effects``, ``physics_hz``); a ``disturbance`` here
     replaces the paper intensities before ``noise_scales`` multiplies them."""
 
     @classmethod
     def dithered(cls, **overrides: Any) -> DataConfig:
-        """The identification set (issue 12): PRBS dither at 20 % of range, tilts up to the MPC's 0.6 rad,
+        """The identification set: PRBS dither at 20 % of range, tilts up to the MPC's 0.6 rad,
         noise at 0.5/1/1.5 x the paper's, open-loop segments of 3 periods every 3 s, 24 x 100 s."""
         base = {"n_episodes": 24, "max_tilt_rad": 0.6, "noise_scales": (0.5, 1.0, 1.5), "dither": "prbs",
                 "dither_fraction": 0.2,
@@ -443,7 +440,7 @@ def generate(config: DataConfig | None = None, seed: int = 0, progress: bool = F
 DEFAULT_DATA = Path("data/pid_dithered.npz")
 """Where ``train-rnn`` and ``predict-report`` look for the identification set (``DataConfig.dithered``)."""
 PLAIN_DATA = Path("data/pid_steps.npz")
-"""The plain (undithered) set of the first release, kept for comparison."""
+"""The plain (undithered) set, kept for comparison."""
 PRESETS = {"plain": DataConfig, "dithered": DataConfig.dithered}
 """``generate-data --preset``: named ``DataConfig`` factories."""
 

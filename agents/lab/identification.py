@@ -1,4 +1,4 @@
-"""Validation of a learned plant model that cannot be fooled (issue 12, DESIGN section 7).
+"""Validation of a learned plant model that cannot be fooled.
 
 Closed-loop logs reward a model that learns how the PID reacts to the noise. These
 checks do not:
@@ -18,8 +18,7 @@ checks do not:
 * ``step_gains``: responses to designed inputs (steps and one-period impulses from rest)
   against the noise-free true plant, as the ratio of the input-driven change of the driven
   output (model minus its own baseline response, over the same for the plant) at 1, 2, 3
-  periods. A biased closed-loop fit shows up here at once (the first release's rotational RNN:
-  0.41).
+  periods. A biased closed-loop fit shows up here at once (a gain well below 1).
 
 Shapes: states ``(..., 6)`` [m, m/s | rad, rad/s], inputs ``(..., 3)`` as in ``agents.predictors``.
 """
@@ -44,7 +43,7 @@ OUTPUTS = (0, 2, 4)
 STEP_PERIODS = 3
 """Designed-input responses are compared at 1 .. STEP_PERIODS control periods."""
 GAIN_TOLERANCE = 0.15
-"""A model's step gain must lie within this fraction of the plant's (issue 12 target)."""
+"""A model's step gain must lie within this fraction of the plant's (the identification target)."""
 
 
 def noise_floor(subsystem: str, horizon: int, noise_scale: float | np.ndarray = 1.0,
@@ -80,7 +79,7 @@ def rmse_sampling_error(n_windows: int, horizon: int = 1, noise_scale: np.ndarra
 
 
 def plant_from_metadata(meta: Mapping[str, Any]) -> tuple[QuadParams, PlantEffects, Disturbance]:
-    """The true plant of a data set from its metadata ``"plant"`` entry (``agents.datagen``)."""
+    """The true plant of a data set from its metadata ``"plant"`` entry (``agents.lab.datagen``)."""
     plant = meta.get("plant")
     if not isinstance(plant, Mapping):
         raise ValueError("data set metadata has no 'plant' entry; regenerate it with generate-data")
@@ -111,7 +110,7 @@ def plant_predictor(subsystem: str, params: QuadParams, effects: PlantEffects, d
 class OraclePredictor:
     """``agents.predictors.Predictor`` with the true plant parameters and the mean wind (harness only).
 
-    The oracle reference MPC of issue 12 is the conventional MPC with this model: it bounds what any
+    The oracle reference MPC (``agents.lab.oracle``) is the conventional MPC with this model: it bounds what any
     learned model can gain. Built by the harness from the env's ``EnvConfig`` (``params``, ``effects``),
     never by a policy. ``n_substeps`` RK4 steps per control period (drag is linear: 1 is accurate).
     """

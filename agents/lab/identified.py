@@ -1,4 +1,4 @@
-"""RNN-DE-MPC identified on the plant it flies (issue 12): a harness-only reference row.
+"""RNN-DE-MPC identified on the plant it flies: a harness-only reference row.
 
 The shipped RNN weights were identified on the paper preset's plant (effects scale k = 1). On
 another plant (the model-mismatch sweep's k != 1) they are a wrong model of it, which tests the

@@ -1,11 +1,11 @@
-"""The oracle reference MPC (issue 12): the conventional MPC with the true plant model. Harness only.
+"""The oracle reference MPC : the conventional MPC with the true plant model. Harness only.
 
 ``OracleMPC`` is ``agents.mpc.HierarchicalMPC`` (same hierarchy, cost, DE, feedback compensation)
 whose predictor is ``identification.OraclePredictor``: the physics with the **true** plant
 parameters of the episode's ``EnvConfig`` (mass and inertia scales, translational and rotational
 drag) and the **mean** wind, no gust and no noise. No learned model of the plant can do better in
-this model class, so its IAE bounds what RNN-DE-MPC can gain over the nominal model: the "gap"
-of issue 12 is ``IAE(mpc) - IAE(mpc/oracle)``.
+this model class, so its IAE bounds what RNN-DE-MPC can gain over the nominal model: the gap
+``IAE(mpc) - IAE(mpc/oracle)``.
 
 It is never a shipped policy (a harness-only preset, ``mpc/oracle``): a controller never sees the plant
 effects. The harness (``agents.lab.evaluation.evaluate``) builds it with the env's full

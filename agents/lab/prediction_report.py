@@ -1,6 +1,6 @@
 """Fig. 9 of the paper, made unfoolable: prediction accuracy against the noise floor and an oracle.
 
-On the held-out **test** episodes of a PID data set (``agents.datagen``; split by episode,
+On the held-out **test** episodes of a PID data set (``agents.lab.datagen``; split by episode,
 so none of these sequences was seen in training or model selection), every model predicts
 from every sample ``k`` the states ``k+1 .. k+20`` under the logged inputs. Reported per
 output (``x, y, z`` [m], ``phi, theta, psi`` [rad]):
@@ -8,11 +8,11 @@ output (``x, y, z`` [m], ``phi, theta, psi`` [rad]):
 * ``h1``, ``h3`` (``H_p``), ``h20``: RMSE over all windows of the closed-loop logs;
 * ``open3``: RMSE 3 steps ahead on the **open-loop segments** (``DataConfig.open_loop_*``),
   the only windows whose inputs do not react to the noise inside them;
-* the **noise floor** (``agents.identification.noise_floor``, with each window's episode noise
+* the **noise floor** (``agents.lab.identification.noise_floor``, with each window's episode noise
   intensity) and the **oracle** (the physics with the true plant parameters and mean wind):
   no causal model of the plant can beat either by more than the sampling error. On closed-loop
-  windows of more than one step a model *can* (it learns the PID's reaction to the noise); that
-  is the artefact of the first release, and ``checks`` flags it;
+  windows of more than one step a model *can* (it learns the PID's reaction to the noise);
+  ``checks`` flags that;
 * **step gains** (``identification.step_gains``): designed steps and impulses from rest
   against the noise-free true plant, the ratio at 1, 2, 3 periods (target: within 15 %).
 
@@ -23,7 +23,7 @@ Models: ``RNN`` (the trained ``DynamicalRNN``, default the shipped weights), ``R
 asked), ``nominal`` (the conventional MPC's model) and ``oracle``.
 
 ``fig9_report(out_dir)`` writes ``fig9_table.md``, ``fig9_prediction.png`` and
-``fig9_report.json``; ``prediction_comparison(out_dir)`` is the hook ``agents.compare`` calls.
+``fig9_report.json``; ``prediction_comparison(out_dir)`` is the hook ``agents.lab.compare`` calls.
 """
 
 from __future__ import annotations
@@ -219,7 +219,7 @@ def _checks(model: dict, oracle: dict, floor: dict, err: dict) -> dict[str, Any]
     Bounds: one step ahead (the input of period k is set before its noise) and the open-loop
     segments, both for the floor and the oracle. On closed-loop windows of 3 steps the logged inputs
     react to the noise, so neither is a bound for an arbitrary predictor; a model that beats the
-    oracle there has learned the PID's reaction (the first release's artefact): flagged as well.
+    oracle there has learned the PID's reaction: flagged as well.
     """
     out: dict[str, list[str]] = {"beats_oracle": [], "beats_floor": []}
     for key in ("h1", "h3", "open3"):
@@ -313,7 +313,7 @@ def _plot(traces, result, path: Path) -> Path:
 
 
 def prediction_comparison(out_dir: str | Path) -> list[Path]:
-    """The hook ``agents.compare.prediction_figure`` calls: writes the report, returns its files."""
+    """The hook ``agents.lab.compare.prediction_figure`` calls: writes the report, returns its files."""
     return [Path(p) for p in fig9_report(out_dir)["files"]]
 
 

@@ -1,7 +1,7 @@
 """RL training beyond one machine: PPO on RLlib (Ray), ``quad-formation train-rl --backend rllib``.
 
 **Env.** ``FeatureParallelEnv`` is the project's PettingZoo ``ParallelEnv`` seen through the
-SB3 adapter's maps (``agents.sb3_adapter``): each quad observes ``ObservationFeatures``
+SB3 adapter's maps (``agents.lab.sb3_adapter``): each quad observes ``ObservationFeatures``
 ``(F,)`` in ``[-5, 5]``, acts in ``[-1, 1]^A`` (``ActionScaling`` to physical units; RLlib's
 samples are clipped to the box, as SB3 clips), and gets the adapter's training reward
 (``training_reward``: "bounded" by default). As in ``SwarmVecEnv``, the swarm's episode ends
@@ -228,7 +228,7 @@ def export_policy(state: dict[str, np.ndarray], settings: RllibSettings, prefix:
                   eval_seeds: Sequence[int] | None = None, **extra: Any) -> tuple[Path, Path]:
     """Write RLlib weights ``state`` (``learner_state``) as ``<prefix>.safetensors + .json`` in the
     project's RL weights format; ``extra`` goes into the metadata, and with ``eval_seeds`` the
-    exported policy's mean metrics on them (``agents.rl.evaluate_model``, without Ray)."""
+    exported policy's mean metrics on them (``agents.lab.rl_training.evaluate_model``, without Ray)."""
     from agents.rl import build_policy, policy_metadata
     from agents.weights_io import save_policy
 

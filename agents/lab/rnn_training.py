@@ -1,4 +1,4 @@
-"""Offline training of the subsystem predictors (paper section 7.1) by prediction error (issue 12).
+"""Offline training of the subsystem predictors (paper section 7.1) by prediction error.
 
 ``train_rnn`` fits a ``DynamicalRNN`` (and ``train_fnn`` the ``FNNPredictor`` baseline of
 Fig. 9, with the same procedure) to logged sequences:
@@ -11,17 +11,11 @@ Fig. 9, with the same procedure) to logged sequences:
    regressors at ``x(k)`` as instruments.
 3. Adam on the **one-step prediction error** (``curriculum=(1,)``): the input of period ``k`` is
    set before that period's noise, so this loss is unbiased on closed-loop data. Longer windows
-   of closed-loop PID logs are not (the logged inputs react to the noise; the first release's
-   3/5/10/20-step fit had 0.41x the plant's rotational gain and beat a model with the true
-   parameters on paper). A multi-step term on the data set's **open-loop segments** (whose inputs
-   do not react to the noise inside them) is available (``open_loop_weight``); measured on the
-   validation split of ``data/pid_dithered.npz`` it does not help (3-step open-loop RMSE
-   x, y, z 0.359 / 0.350 / 0.420 m without, 0.364 / 0.344 / 0.407 m with weight 1, within the
-   ~10 % sampling error of 47 segments; the rotational fit is unchanged), so it is off.
-   Minibatches, gradient-norm clipping, early stopping on the validation loss after
-   ``patience`` epochs; the best validation weights are returned (on the shipped data the
-   instrumental least-squares start already sits at the oracle's one-step error and Adam does
-   not improve on it).
+   of closed-loop PID logs are not (the logged inputs react to the noise). A multi-step term on
+   the data set's **open-loop segments** (whose inputs do not react to the noise inside them)
+   is available (``open_loop_weight``, off by default). Minibatches, gradient-norm clipping,
+   early stopping on the validation loss after ``patience`` epochs; the best validation
+   weights are returned.
 
 Randomness only through a local ``torch.Generator`` seeded with ``seed`` (init
 and shuffling); torch's global RNG is neither seeded nor consumed.
@@ -91,13 +85,12 @@ class RNNTrainConfig:
     """Training window lengths [control steps], one stage each, in order. Default: one-step prediction
     error only. Longer windows of closed-loop data are biased: the logged inputs react to the noise the
     model cannot see, and a multi-step fit learns that correlation (a low-gain model that beats a model
-    with the true plant parameters on paper; DESIGN section 7, identification rules)."""
+    with the true plant parameters on paper)."""
     val_window: int | None = 1
     """Validation (early stopping, model selection) window; ``None``: the longest curriculum window."""
     open_loop_weight: float = 0.0
     """Weight of the multi-step term on the open-loop segments (``open_loop`` mask of ``train_rnn``): the
-    only windows whose inputs do not react to the noise inside them. 0 switches it off (the default:
-    measured not to help on the validation split, see ``agents.rnn_cli``)."""
+    only windows whose inputs do not react to the noise inside them. 0 (the default) switches it off."""
     open_loop_window: int = 3
     """Length of the open-loop windows [control steps] (the data generator's ``open_loop_periods``)."""
     batch_size: int = 256

@@ -1,7 +1,6 @@
 """Robustness of the MPC cost weights: IAE over ``q_velocity x rho`` (and the terminal-cost scale).
 
-The first release's cost was knife-edge (control review: the literal cost, ``q_velocity = 0``,
-diverged with IAE 262; ``q_velocity = 1`` gave 11, ``rho = 0.1`` gave 5.6). ``weight_sweep`` flies
+``weight_sweep`` flies
 one MPC (default the registry's ``mpc``) on the tuning seeds 100-104 for every combination of
 ``q_velocity`` (all three axes) in ``Q_VELOCITIES``, ``rho`` in ``RHOS`` and terminal scale in
 ``terminal_scales``, with common random numbers, and marks a setting *diverged* when its mean IAE

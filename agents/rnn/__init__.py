@@ -10,7 +10,7 @@ with ``m1 = 0.5, m2 = 1.3, delta1 = delta2 = 0.1, kappa = 0.4``; ``A = diag(a)``
 ``a_i = -(softplus(raw_i) + A_EPS_PER_S) < 0`` by construction; ``B = diag(b)``,
 ``b_i = exp(log_b_i) > 0``; ``W1`` 6x6; ``W2 = diag(w2)``.
 
-Design choices the paper leaves open (DESIGN section 7):
+Design choices the paper leaves open:
 
 * **Input map and Xi coupling.** Eq. (17) asks for a system affine in its input.
   The rotational subsystem is (``v = [U2, U3, U4]``); the translational one is

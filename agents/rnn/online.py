@@ -81,7 +81,7 @@ class OnlineAdapter:
     step is clipped to ``max_step``, leaked towards the offline weights and kept
     within ``max_deviation`` of them. Each quad adapts its own copy.
 
-    Noise (issue 12): the one-step error here is mostly white noise, which Theorem 1 leaves out
+    Noise: the one-step error here is mostly white noise, which Theorem 1 leaves out
     (it assumes no disturbance) and which makes the plain law random-walk the weights. So ``e`` is
     the exponential average of the errors (``average_periods``) with a dead-zone of ``dead_zone``
     times its white-noise std; ``average_periods = 1, dead_zone = 0`` is the plain discretized law.
