@@ -203,6 +203,35 @@ GAIN_SETS: dict[str, GainSet] = {
 }
 """Named tunings (see the module docstring)."""
 
+GAIN_LOOPS = {"position": PositionGains, "attitude": AttitudePIDGains}
+PID_SETTINGS = tuple(f"{loop}.{f.name}" for loop, cls in GAIN_LOOPS.items() for f in dataclasses.fields(cls))
+"""Gain settings ``CascadedPID(config, **settings)`` takes over its gain set: ``position.<field>`` of
+``PositionGains``, ``attitude.<field>`` of ``AttitudePIDGains`` (``position.kp``, ``attitude.kd``...); a
+per-axis field takes one number (every axis) or three."""
+
+
+def gains_with(position: PositionGains, attitude: AttitudePIDGains,
+               settings: dict[str, Any]) -> tuple[PositionGains, AttitudePIDGains]:
+    """``position`` and ``attitude`` with ``settings`` (``PID_SETTINGS`` names); ``ValueError`` for an
+    unknown name or a bad value."""
+    unknown = sorted(set(settings) - set(PID_SETTINGS))
+    if unknown:
+        raise ValueError(f"unknown PID setting(s) {unknown}; valid: {list(PID_SETTINGS)}")
+    out = {"position": position, "attitude": attitude}
+    for loop in GAIN_LOOPS:
+        fields = {}
+        for key, value in settings.items():
+            head, _, name = key.partition(".")
+            if head != loop:
+                continue
+            current = getattr(out[loop], name)
+            if isinstance(current, tuple) and not isinstance(value, (list, tuple)):
+                value = (value,) * len(current)
+            fields[name] = tuple(float(v) for v in value) if isinstance(value, (list, tuple)) else value
+        if fields:
+            out[loop] = dataclasses.replace(out[loop], **fields)
+    return out["position"], out["attitude"]
+
 
 # ---------------------------------------------------------------- pure array functions
 
@@ -308,12 +337,16 @@ class CascadedPID(PolicyBase):
         hierarchy: a ``HIERARCHIES`` name (default ``"builtin"``).
         gains: a ``GAIN_SETS`` name (default: the hierarchy's).
         position_gains, attitude_gains: replace the set's.
+        **settings: single gains over those (``PID_SETTINGS``: ``position.kp``, ``attitude.kd``, ...;
+            ``quad-formation tune`` writes its results so).
 
     Outputs ``[U1, u_x, u_y]`` (``"builtin"``) or ``[U1..U4]``, float32, inside the action space.
     ``diagnostics["u_translational"]`` holds the last ``(n_live, 3)`` ``[U1, u_x, u_y]`` command.
     """
 
     name = "pid"
+    override_names = PID_SETTINGS
+    """What ``**settings`` takes (``agents.cli.options.policy_arg_names`` checks ``--policy-arg`` against it)."""
 
     def __init__(
         self,
@@ -322,6 +355,7 @@ class CascadedPID(PolicyBase):
         gains: str | None = None,
         position_gains: PositionGains | None = None,
         attitude_gains: AttitudePIDGains | None = None,
+        **settings: Any,
     ) -> None:
         super().__init__(config)
         loop = _hierarchy(hierarchy)
@@ -334,6 +368,7 @@ class CascadedPID(PolicyBase):
         self.gain_set = name
         self.position_gains = position_gains or GAIN_SETS[name].position
         self.attitude_gains = attitude_gains or GAIN_SETS[name].attitude
+        self.position_gains, self.attitude_gains = gains_with(self.position_gains, self.attitude_gains, settings)
         lim = config.limits
         if hierarchy == "builtin":  # the built-in loop caps the tilt too
             cap = min(self.position_gains.max_tilt_rad, config.attitude_gains.max_tilt_rad)
@@ -349,10 +384,40 @@ class CascadedPID(PolicyBase):
     @classmethod
     def resolve_kwargs(cls, hierarchy: str = "builtin", gains: str | None = None, **kwargs: Any) -> dict[str, Any]:
         """The keywords, checked (``ValueError`` for an unknown hierarchy or gain set) before any episode."""
-        _hierarchy(hierarchy)
+        loop = _hierarchy(hierarchy)
         if gains is not None and gains not in GAIN_SETS:
             raise ValueError(f"unknown gain set {gains!r}; valid: {sorted(GAIN_SETS)}")
+        settings = {k: v for k, v in kwargs.items() if k not in ("position_gains", "attitude_gains")}
+        base = GAIN_SETS[gains or loop["gains"]]
+        gains_with(kwargs.get("position_gains") or base.position, kwargs.get("attitude_gains") or base.attitude,
+                   settings)
         return {"hierarchy": hierarchy, **({"gains": gains} if gains is not None else {}), **kwargs}
+
+    @classmethod
+    def search_space(cls, hierarchy: str = "builtin", gains: str | None = None, **kwargs: Any) -> dict:
+        """What ``quad-formation tune`` searches (``agents.search.Param`` by label), around the preset's
+        gains: position ``kp``, ``kd`` (every axis, x1/2 to x2, log), ``ki`` of x, y and of z (0 to 3x),
+        the tilt cap (over the built-in loop at most its own cap, 0.6 rad, which bounds the tilt anyway)
+        and, with an attitude PID of its own (``"fast"``, ``"paper"``), its roll / pitch ``kp`` and ``kd``."""
+        from .search import Param, around, space_dict
+
+        loop = _hierarchy(hierarchy)
+        base = GAIN_SETS[gains or loop["gains"]]
+        settings = {k: v for k, v in kwargs.items() if k not in ("position_gains", "attitude_gains")}
+        pos, att = gains_with(kwargs.get("position_gains") or base.position,
+                              kwargs.get("attitude_gains") or base.attitude, settings)
+        ki = pos.ki
+        params = [around("position.kp", pos.kp[0]), around("position.kd", pos.kd[0]),
+                  Param("position.ki", 0.0, 3 * max(ki[0], 0.05), index=(0, 1), base=ki, shipped=ki[0]),
+                  Param("position.ki", 0.0, 3 * max(ki[2], 0.05), index=(2,), base=ki, shipped=ki[2])]
+        if hierarchy == "builtin":
+            cap = min(pos.max_tilt_rad, 0.6)
+            params.append(Param("position.max_tilt_rad", 0.3, 0.6, shipped=cap))
+        else:
+            params += [Param("position.max_tilt_rad", 0.4, 1.0, shipped=pos.max_tilt_rad),
+                       around("attitude.kp", att.kp[0], index=(0, 1), base=att.kp),
+                       around("attitude.kd", att.kd[0], index=(0, 1), base=att.kd)]
+        return space_dict(params)
 
     @classmethod
     def env_overrides(cls, hierarchy: str = "builtin", **kwargs: Any) -> dict[str, Any]:

@@ -18,6 +18,8 @@ A **policy spec** (``resolve(spec)``) is one of
   declares ``[project.entry-points."quad_formation.policies"] mine = "pkg.mod:MyPolicy"``);
 - ``"sb3:PATH.zip"``: a stable-baselines3 model (PPO, A2C, SAC, TD3) trained on the project's
   Gymnasium ids or its swarm adapter (``agents.sb3_zip.SB3ZipPolicy``).
+- ``"tuned:PATH.json"`` or ``"PATH.json"``: a tuned preset written by ``quad-formation tune``, its base
+  preset with the tuned keywords (``TUNED_FORMAT``).
 
 The resolved ``PolicySpec`` is frozen and picklable: it carries the spec text and keywords, and
 workers import what it names themselves.
@@ -38,6 +40,9 @@ from typing import Any
 
 ENTRY_POINT_GROUP = "quad_formation.policies"
 SB3_PREFIX = "sb3:"
+TUNED_PREFIX = "tuned:"
+TUNED_FORMAT = "quad-formation-tuned/1"
+"""The format of a tuned preset file (``quad-formation tune``): ``{"format", "base", "kwargs", ...}``."""
 _NAME = re.compile(r"^[a-z][a-z0-9_]*(/[a-z0-9][a-z0-9_-]*)?$")
 
 
@@ -255,6 +260,8 @@ def resolve(spec: Any, **kwargs: Any) -> PolicySpec:
         p = PRESETS[text]
         return PolicySpec(p.name, "preset", p.entry_point, {**p.kwargs, **kwargs}, p.label,
                           p.harness_only)
+    if text.startswith(TUNED_PREFIX) or (text.endswith(".json") and Path(text).expanduser().is_file()):
+        return _tuned(text, kwargs)
     if text.startswith(SB3_PREFIX):
         path = Path(text[len(SB3_PREFIX):]).expanduser()
         if path.suffix != ".zip" or not path.is_file():
@@ -273,6 +280,26 @@ def resolve(spec: Any, **kwargs: Any) -> PolicySpec:
     installed = f", or an installed entry point ({', '.join(points)})" if points else ""
     raise PolicySpecError(f"unknown policy {text!r}; valid: {', '.join(PRESETS)}, 'package.module:attr', "
                           f"'sb3:PATH.zip'{installed}")
+
+
+def _tuned(text: str, kwargs: dict[str, Any]) -> PolicySpec:
+    """A tuned preset file (``quad-formation tune``): its base preset with the file's keywords, then ``kwargs``;
+    named ``tuned:<file stem>``."""
+    import json
+
+    path = Path(text[len(TUNED_PREFIX):] if text.startswith(TUNED_PREFIX) else text).expanduser()
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise PolicySpecError(f"{text}: no readable tuned-preset JSON file at {path} ({type(e).__name__})") from None
+    if not isinstance(data, dict) or data.get("format") != TUNED_FORMAT or not isinstance(data.get("kwargs"), dict):
+        raise PolicySpecError(f"{text}: {path} is not a tuned preset (format {TUNED_FORMAT!r})")
+    base = data.get("base")
+    if base not in PRESETS:
+        raise PolicySpecError(f"{text}: its base {base!r} is not a preset; valid: {', '.join(PRESETS)}")
+    p = PRESETS[base]
+    return PolicySpec(f"tuned:{path.stem}", "preset", p.entry_point, {**p.kwargs, **data["kwargs"], **kwargs},
+                      f"{p.label}, tuned ({path.name})", p.harness_only)
 
 
 def policy_class(spec: Any) -> Any:
@@ -323,6 +350,6 @@ def public_presets() -> list[Preset]:
     return [p for p in PRESETS.values() if not p.harness_only]
 
 
-__all__ = ["DEPRECATED", "ENTRY_POINT_GROUP", "PRESETS", "PolicySpec", "PolicySpecError", "Preset", "config_with_needs",
-           "env_config", "file_stem", "make_env", "make_policy", "policy_class", "public_presets", "register",
-           "resolve"]
+__all__ = ["DEPRECATED", "ENTRY_POINT_GROUP", "PRESETS", "TUNED_FORMAT", "PolicySpec", "PolicySpecError", "Preset",
+           "config_with_needs", "env_config", "file_stem", "make_env", "make_policy", "policy_class", "public_presets",
+           "register", "resolve"]

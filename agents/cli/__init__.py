@@ -3,8 +3,8 @@
 ``COMMANDS`` is the explicit command table, in help order: one ``Subcommand(name, help,
 add_arguments, run)`` row per command, taken from the command-group modules
 (``evaluate``: evaluate, generate-data, render; ``rl``: train-rl; ``rnn``: train-rnn,
-predict-report; ``compare``: compare, sweep, generalize; ``policies``: policies). Nothing registers itself at
-import. To add a command, write ``add_arguments(parser)`` (every option with a help text)
+predict-report; ``compare``: compare, sweep, generalize; ``tune``: tune; ``policies``: policies). Nothing
+registers itself at import. To add a command, write ``add_arguments(parser)`` (every option with a help text)
 and ``run(args) -> exit code`` in a group module, add its row to that module's ``COMMANDS``
 and the group to the table below. Shared option groups live in ``agents.cli.options``.
 
@@ -30,13 +30,13 @@ from pathlib import Path
 
 from agents.lab import interrupts, manifest
 
-from . import compare, evaluate, policies, rl, rnn
+from . import compare, evaluate, policies, rl, rnn, tune
 from .options import LoadError, OneLineParser, Subcommand, UsageError, check_output, parse_seeds, require_extra
 
 __all__ = ["COMMANDS", "LoadError", "Subcommand", "UsageError", "build_parser", "main", "parse_seeds"]
 
 COMMANDS: tuple[Subcommand, ...] = (*evaluate.COMMANDS, *rl.COMMANDS, *rnn.COMMANDS, *compare.COMMANDS,
-                                    *policies.COMMANDS)
+                                    *tune.COMMANDS, *policies.COMMANDS)
 """The subcommands of ``quad-formation``, in help order."""
 
 

@@ -28,6 +28,7 @@ from .settings import (
     lqr_terminal,
     move_scale,
     resolve_settings,
+    search_space,
     tilt_lag_weight,
 )
 from .solver import ROT, TRANS, SubsystemMPC
@@ -139,6 +140,12 @@ class HierarchicalMPC(PolicyBase):
         if need["preview_steps"] > PublicConfig.preview_steps:
             out["preview_steps"] = need["preview_steps"]
         return out
+
+    @classmethod
+    def search_space(cls, **kwargs: Any) -> dict:
+        """What ``quad-formation tune`` searches around the settings these keywords give
+        (``settings.search_space``: weights, terminal scale, tilt-lag weight); the same for any predictor."""
+        return search_space(cls.settings_for(**kwargs))
 
     @classmethod
     def loops(cls, **kwargs: Any) -> str:

@@ -172,6 +172,9 @@ class MPCConfig:
     "none" (c1 = 1): the paper's literal model (the tilt acts at once), with which the
     translational loop oscillates (IAE x4 over the built-in loop). None (default): "step_response"
     over the built-in loop, "trapezoid" over a rotational MPC (:attr:`tilt_lag_mode`)."""
+    tilt_lag_weight: float | None = None
+    """c1 of the tilt lag itself, in [0, 1], over the one ``tilt_lag`` gives (:func:`tilt_lag_weight`);
+    None (default): the tilt lag's. What ``quad-formation tune`` searches (a continuous tilt lag)."""
     rho: float = 0.5
     """Input-move penalty factor rho (Table 3)."""
     mu: float = 1.0
@@ -229,6 +232,8 @@ class MPCConfig:
         if not (ratio >= 1 and abs(ratio - round(ratio)) < 1e-9):
             raise ValueError(f"MPCConfig.rotational.hz must be a multiple of translational.hz="
                              f"{self.translational.hz}, got {self.rotational.hz}")
+        if self.tilt_lag_weight is not None and not 0 <= self.tilt_lag_weight <= 1:
+            raise ValueError(f"MPCConfig.tilt_lag_weight must be None or in [0, 1], got {self.tilt_lag_weight}")
         if not (math.isfinite(self.terminal_scale) and self.terminal_scale >= 0):
             raise ValueError(f"MPCConfig.terminal_scale must be finite and >= 0, got {self.terminal_scale}")
         if self.fallback not in FALLBACKS:
@@ -301,7 +306,8 @@ def limits_pair(low, high) -> np.ndarray:
 
 
 def tilt_lag_weight(config: PublicConfig, mpc: MPCConfig, dt_s: float) -> float:
-    """``c1`` of ``mpc.tilt_lag_mode`` (``TILT_LAG_WEIGHTS``) for a translational period of ``dt_s`` [s].
+    """``c1`` of ``mpc.tilt_lag_mode`` (``TILT_LAG_WEIGHTS``) for a translational period of ``dt_s`` [s], or
+    ``mpc.tilt_lag_weight`` when set.
 
     ``"step_response"``: the mean over one period of the unit step response, from rest, of the
     built-in attitude loop's roll and pitch PD (``config.attitude_gains``: angular acceleration
@@ -311,6 +317,8 @@ def tilt_lag_weight(config: PublicConfig, mpc: MPCConfig, dt_s: float) -> float:
     true mean differs; measured, seeds 100-109: c1 0.2 / 0.3 / 0.35 / 0.4 / 0.5 gave MPC IAE
     1.095 / 1.071 / 1.067 / 1.073 / 1.107, and this function's 0.361 1.068.
     """
+    if mpc.tilt_lag_weight is not None:
+        return float(mpc.tilt_lag_weight)
     mode = mpc.tilt_lag_mode
     if mode != "step_response":
         return TILT_LAG_WEIGHTS[mode]
@@ -481,3 +489,31 @@ def resolve_settings(mpc_config: MPCConfig | None, hierarchy: str | None, overri
     if hierarchy is not None:
         return hierarchy_config(hierarchy, mpc_config, **overrides)
     return _applied(mpc_config or MPCConfig(), _checked(overrides))
+
+
+def search_space(mpc: MPCConfig, config: PublicConfig | None = None) -> dict:
+    """What ``quad-formation tune`` searches for an MPC with settings ``mpc`` (``agents.search.Param`` by
+    label), around its values: the translational Q of x, y and of z, R of the U1 moves and of the tilt
+    moves, ``q_velocity`` (every axis), ``terminal_scale`` (0 to 1) and ``tilt_lag_weight`` (c1, 0 to 1;
+    shipped: the tilt lag's on ``config``, default the paper scenario's); with a rotational MPC also its
+    Q^eta (every angle) and ``q_rate``. Weights x1/3 to x3 on a log scale."""
+    from ..search import Param, around, space_dict
+
+    if config is None:
+        from quad_formation_env.config import make_config
+
+        config = make_config("paper").public()
+    t = mpc.translational
+    c1 = tilt_lag_weight(config, mpc, 1.0 / t.hz)
+    params = [around("translational.q", t.q[0], 3.0, index=(0, 1), base=t.q),
+              around("translational.q", t.q[2], 3.0, index=(2,), base=t.q),
+              around("translational.r", t.r[0], 3.0, index=(0,), base=t.r),
+              around("translational.r", t.r[1], 3.0, index=(1, 2), base=t.r),
+              around("q_velocity", mpc.q_velocity[0], 3.0, index=(0, 1, 2), base=mpc.q_velocity),
+              Param("terminal_scale", 0.0, 1.0, shipped=mpc.terminal_scale),
+              Param("tilt_lag_weight", 0.0, 1.0, shipped=c1)]
+    if mpc.inner_loop == "mpc":
+        r = mpc.rotational
+        params += [around("rotational.q", r.q[0], 3.0, index=(0, 1, 2), base=r.q),
+                   around("q_rate", max(mpc.q_rate[0], 1e-3), 3.0, index=(0, 1, 2), base=mpc.q_rate)]
+    return space_dict(params)
