@@ -370,7 +370,7 @@ def run_study(setup: TuneSetup, executor: Any = None, progress: bool = False,
         tasks = [setup.task(kwargs, s) for s in setup.seeds]
         try:
             outcomes = run_episodes(tasks, executor, store, resume=True, progress=progress,
-                                    desc=f"trial {trial.number} ({done + 1}/{setup.trials})")
+                                    desc=f"trial {trial.number} ({done + 1}/{setup.trials})", log=log)
         except BaseException:
             with interrupts.deferred():
                 trial.set_user_attr("interrupted", True)
