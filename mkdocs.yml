@@ -7,6 +7,10 @@ docs_dir: docs
 site_dir: site
 strict: true
 use_directory_urls: true
+exclude_docs: |
+  hooks.py
+hooks:
+  - docs/hooks.py
 
 theme:
   name: material
