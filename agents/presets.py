@@ -17,7 +17,9 @@ A **policy spec** (``resolve(spec)``) is one of
 - the name of an entry point in the group ``quad_formation.policies`` (a third-party package
   declares ``[project.entry-points."quad_formation.policies"] mine = "pkg.mod:MyPolicy"``);
 - ``"sb3:PATH.zip"``: a stable-baselines3 model (PPO, A2C, SAC, TD3) trained on the project's
-  Gymnasium ids or its swarm adapter (``agents.sb3_zip.SB3ZipPolicy``).
+  Gymnasium ids or its swarm adapter (``agents.sb3_zip.SB3ZipPolicy``);
+- ``"run:PATH"`` or the folder ``PATH`` itself: a finished run of ``quad-formation train-rl`` /
+  ``rl-benchmark`` (its ``run.json`` names the weights, loaded by ``agents.rl.RLPolicy``).
 - ``"tuned:PATH.json"`` or ``"PATH.json"``: a tuned preset written by ``quad-formation tune``, its base
   preset with the tuned keywords (``TUNED_FORMAT``).
 
@@ -40,6 +42,9 @@ from typing import Any
 
 ENTRY_POINT_GROUP = "quad_formation.policies"
 SB3_PREFIX = "sb3:"
+RUN_PREFIX = "run:"
+RUN_POLICY = "agents.lab.rl_algorithms:RunPolicy"
+"""What a training run folder resolves to (``run:PATH``, or a folder with a ``run.json``)."""
 TUNED_PREFIX = "tuned:"
 TUNED_FORMAT = "quad-formation-tuned/1"
 """The format of a tuned preset file (``quad-formation tune``): ``{"format", "base", "kwargs", ...}``."""
@@ -262,6 +267,8 @@ def resolve(spec: Any, **kwargs: Any) -> PolicySpec:
                           p.harness_only)
     if text.startswith(TUNED_PREFIX) or (text.endswith(".json") and Path(text).expanduser().is_file()):
         return _tuned(text, kwargs)
+    if text.startswith(RUN_PREFIX) or (Path(text).expanduser() / "run.json").is_file():
+        return _run_spec(text, kwargs)
     if text.startswith(SB3_PREFIX):
         path = Path(text[len(SB3_PREFIX):]).expanduser()
         if path.suffix != ".zip" or not path.is_file():
@@ -279,7 +286,7 @@ def resolve(spec: Any, **kwargs: Any) -> PolicySpec:
         return out
     installed = f", or an installed entry point ({', '.join(points)})" if points else ""
     raise PolicySpecError(f"unknown policy {text!r}; valid: {', '.join(PRESETS)}, 'package.module:attr', "
-                          f"'sb3:PATH.zip'{installed}")
+                          f"'sb3:PATH.zip', 'run:PATH'{installed}")
 
 
 def _tuned(text: str, kwargs: dict[str, Any]) -> PolicySpec:
@@ -300,6 +307,23 @@ def _tuned(text: str, kwargs: dict[str, Any]) -> PolicySpec:
     p = PRESETS[base]
     return PolicySpec(f"tuned:{path.stem}", "preset", p.entry_point, {**p.kwargs, **data["kwargs"], **kwargs},
                       f"{p.label}, tuned ({path.name})", p.harness_only)
+
+
+def _run_spec(text: str, kwargs: dict[str, Any]) -> PolicySpec:
+    """The spec of a training run folder (``run:PATH`` or the folder): its finished weights, pinned by
+    their SHA-256, through ``agents.lab.rl_algorithms:RunPolicy``."""
+    import json
+
+    path = Path(text[len(RUN_PREFIX):] if text.startswith(RUN_PREFIX) else text).expanduser()
+    try:
+        run = json.loads((path / "run.json").read_text())
+        meta = json.loads((path / f"{run['weights']}.json").read_text()) if run.get("status") == "done" else None
+    except (OSError, ValueError, KeyError, TypeError):
+        raise PolicySpecError(f"{text}: no finished training run in {path} (run.json and its weights)") from None
+    if meta is None:
+        raise PolicySpecError(f"{text}: the run in {path} has not finished (status {run.get('status')!r})")
+    return PolicySpec(text, "object", RUN_POLICY, {"run": str(path.resolve()), "sha256": meta.get("sha256"),
+                                                   **kwargs}, f"{run.get('algo', 'RL')} {path.name}")
 
 
 def policy_class(spec: Any) -> Any:

@@ -1,134 +1,324 @@
-"""Training of the shared RL policy (stable-baselines3 PPO / SAC), ``quad-formation train-rl``.
+"""Training of the shared RL policy with stable-baselines3 (PPO, A2C, SAC, TD3; TQC from sb3-contrib),
+``quad-formation train-rl --algo NAME``.
 
-``train`` runs SB3 on the project's adapter ``agents.lab.sb3_adapter.SwarmVecEnv`` (each quad
-of each swarm one slot), on the ``translational`` action mode by default (``[U1, u_x, u_y]``
-with the built-in attitude loop; ``thrust_torque`` available), with normalized observations
-(``agents.rl.ObservationFeatures``) and actions (``agents.rl.ActionScaling``: desired
-accelerations in the translational mode), the "bounded" training reward ``1 - cost /
-cost_cap`` with early termination beyond the cap (``SwarmVecEnv``), scaled by SB3's running
-return std (``VecNormalize(norm_obs=False)``), an optional behaviour-cloning warm start of
-the PPO actor from a PD law (``pretrain_actor``), TensorBoard logging when ``tensorboard``
-is installed (extra ``rl``), a tqdm progress bar, periodic evaluation through
-``agents.lab.evaluation`` and safetensors checkpoints (``agents.weights_io.save_policy``). Step
-counts are agent-steps (one quad, one control step).
+``train_run(spec)`` trains one ``agents.lab.rl_algorithms.RunSpec`` on the project's adapter
+``agents.lab.sb3_adapter.SwarmVecEnv`` (each quad of each swarm one slot, one policy shared by all
+quads), with the hyperparameters of ``agents/hyperparams/<algo>.yml`` (loaded and checked by
+``agents.lab.rl_algorithms.load_hyperparams``; ``check_hyperparams`` adds the SB3 checks). Keys the
+project reads itself (``PROJECT_KEYS``): the budgets, the training env (``num_swarms``,
+``action_mode`` -- ``translational`` ``[U1, u_x, u_y]`` with the built-in attitude loop by default,
+``reward_transform``, ``cost_cap``, ``normalize_reward``), the network (``net_arch``, ``activation``,
+``log_std_init``, ``n_critics``, ``n_quantiles``), the warm start (``pretrain_steps``, on-policy rows)
+and TD3's ``action_noise_std``; every other key is a keyword of the SB3 class. Observations are
+``agents.rl.ObservationFeatures``, actions ``agents.rl.ActionScaling`` (desired accelerations in the
+translational mode), the "bounded" training reward ``1 - cost / cost_cap`` with early termination
+beyond the cap, scaled by SB3's running return std (``VecNormalize(norm_obs=False)``). Step counts
+are agent-steps (one quad, one control step).
 
-Why this recipe: with the env's raw reward (unbounded squared errors) and a random start,
-PPO did not improve in 0.4M steps (quads that sag away get costs of 10^3-10^4 per step);
-the bounded reward made it learn, and the warm start saves the first ~1M steps. The shipped
-policy (``agents/weights/ppo_paper.json`` has the command and metrics; 6M agent-steps, 217 s
-of ``learn()`` on one core) reached IAE 1.26 on the paper scenario, seeds 0-9, against 1.51 of
-the PID over the same built-in attitude loop (preset ``pid``), with 72 Table 2
-violations per episode against the PID's 110.
+The run folder (``agents.lab.rl_algorithms.RunFolder``): the final weights ``<name>.safetensors`` +
+``<name>.json`` (``agents.weights_io.save_policy``, with the final evaluation on seeds 0-9),
+``run.json``, ``curve.csv`` (every ``eval_every`` agent-steps the current policy flies the curve
+seeds 10-19 through the harness; also at step 0), TensorBoard logs in ``tb/`` when ``tensorboard``
+is installed (extra ``rl``), resume checkpoints in ``resume/`` every ``checkpoint_evals`` curve
+points and at the end of training (SB3 model zip with the optimizer state, the replay buffer of
+the off-policy rows, the ``VecNormalize`` statistics), weights snapshots in ``checkpoints/`` every
+``snapshot_every`` agent-steps.
+
+Why this recipe (PPO): with the env's raw reward (unbounded squared errors) and a random start,
+PPO did not improve in 0.4M steps (quads that sag away get costs of 10^3-10^4 per step); the
+bounded reward made it learn, and the warm start (behaviour cloning of a PD law,
+``pretrain_actor``) saves the first ~1M steps. The shipped policy (``agents/weights/ppo_paper.json``
+has the command and metrics; 6M agent-steps, 217 s of ``learn()`` on one core; ``ppo.yml``'s
+``paper`` block) reached IAE 1.26 on the paper scenario, seeds 0-9, against 1.51 of the PID over
+the same built-in attitude loop (preset ``pid``), with 72 Table 2 violations per episode against
+the PID's 110.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
+import inspect
 import json
-import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 from torch import nn
 
 from agents.rl import ACTIVATIONS, RLPolicy, policy_metadata
 from agents.weights_io import save_policy
-from quad_formation_env.config import PublicConfig
+from quad_formation_env.config import ActionMode, PublicConfig
 
-from .sb3_adapter import EveryCallback, ProgressBarCallback, SwarmVecEnv
+from .rl_algorithms import (
+    ALGORITHMS,
+    Clock,
+    HyperparamError,
+    LearningCurve,
+    RunFolder,
+    RunSpec,
+    curve_row,
+    evaluate_policy,
+    get_algorithm,
+    load_hyperparams,
+    parse_overrides,
+)
+from .sb3_adapter import REWARD_TRANSFORMS, ProgressBarCallback, SwarmVecEnv
 
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """What ``train`` runs. Step counts are agent-steps (one quad, one control step)."""
-
-    algorithm: str = "ppo"
-    """"ppo" or "sac"."""
-    scenario: str = "paper"
-    """Training scenario preset (different disturbance seeds than the evaluation's)."""
-    action_mode: str = "translational"
-    """Env action mode ("translational" or "thrust_torque")."""
-    total_steps: int = 2_000_000
-    """Agent-steps to train for."""
-    num_swarms: int = 16
-    """Swarms simulated together (M); SB3 sees M * N slots."""
-    seed: int = 0
-    """SB3 seed (torch, action sampling) and env seed (swarm m: seed + m)."""
-    net_arch: tuple[int, ...] = (64, 64)
-    """Hidden layers of the policy (and, separately, the value / Q networks)."""
-    activation: str = "tanh"
-    """Hidden activation ("tanh" or "relu")."""
-    learning_rate: float = 3e-4
-    gamma: float = 0.97
-    """Discount per control step (0.25 s): a horizon of about 8 s."""
-    n_steps: int = 64
-    """PPO: rollout length per slot (the rollout has n_steps * M * N samples)."""
-    batch_size: int = 1024
-    """PPO minibatch / SAC batch size."""
-    n_epochs: int = 5
-    """PPO epochs per rollout."""
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    log_std_init: float = -1.0
-    """Initial log std of PPO's Gaussian (std 0.37 of the [-1, 1] action range)."""
-    sac_buffer_size: int = 1_000_000
-    sac_gradient_steps: int = 8
-    """SAC gradient steps per vector step (M * N transitions)."""
-    reward_transform: str = "bounded"
-    """Training reward (``SwarmVecEnv``): "bounded" (``1 - cost / cost_cap`` with early termination
-    beyond the cap), "log" (``-log(1 + cost)``) or "linear" (the env's own reward)."""
-    cost_cap: float = 50.0
-    """Per-step cost that ends a training episode under the "bounded" reward."""
-    pretrain_steps: int = 0
-    """PPO only: agent-steps of behaviour cloning from ``pd_teacher`` before RL (0: none)."""
-    normalize_reward: bool = True
-    """Scale rewards by a running estimate of the return's std (``VecNormalize``)."""
-    eval_every: int = 0
-    """Evaluate through ``agents.lab.evaluation`` every this many agent-steps (0: never)."""
-    eval_seeds: tuple[int, ...] = (100, 101, 102)
-    """Seeds of the periodic evaluation (not the report's 0-9)."""
-    checkpoint_every: int = 0
-    """Save safetensors checkpoints every this many agent-steps (0: never)."""
-    progress: bool = True
-    """Show a tqdm progress bar."""
-    env_overrides: tuple[tuple[str, Any], ...] = ()
-    """Extra ``EnvConfig`` fields for the training env, as (name, value) pairs."""
-
-    def __post_init__(self) -> None:
-        if self.algorithm not in ("ppo", "sac"):
-            raise ValueError(f"unknown algorithm {self.algorithm!r}; valid: ppo, sac")
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}")
-        if self.pretrain_steps and self.algorithm != "ppo":
-            raise ValueError("pretrain_steps (the PD-teacher warm start) is implemented for PPO only")
-        for name in ("total_steps", "num_swarms", "n_steps", "batch_size", "n_epochs"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"TrainSettings.{name} must be >= 1, got {getattr(self, name)}")
+SB3_ALGORITHMS = ("ppo", "a2c", "sac", "td3", "tqc")
+"""The rows ``train_run`` trains."""
+ON_POLICY = ("ppo", "a2c")
+PROJECT_KEYS = ("n_timesteps", "benchmark_steps", "eval_every", "num_swarms", "action_mode", "reward_transform",
+                "cost_cap", "normalize_reward", "net_arch", "activation", "log_std_init", "pretrain_steps",
+                "action_noise_std", "n_critics", "n_quantiles")
+"""Hyperparameters read by the project; the others are keywords of the SB3 class."""
 
 
-def _model(settings: TrainSettings, venv, tensorboard_log: str | None):
-    from stable_baselines3 import PPO, SAC
+def sb3_class(algo: str) -> type:
+    """The SB3 (or sb3-contrib) algorithm class of a row."""
+    if algo == "tqc":
+        from sb3_contrib import TQC
 
-    arch = list(settings.net_arch)
-    act_fn = ACTIVATIONS[settings.activation]
-    common = {"learning_rate": settings.learning_rate, "gamma": settings.gamma, "seed": settings.seed,
-              "batch_size": settings.batch_size, "tensorboard_log": tensorboard_log, "device": "cpu", "verbose": 0}
-    if settings.algorithm == "ppo":
-        kwargs = {"net_arch": {"pi": arch, "vf": arch}, "activation_fn": act_fn, "log_std_init": settings.log_std_init}
-        return PPO("MlpPolicy", venv, n_steps=settings.n_steps, n_epochs=settings.n_epochs,
-                   gae_lambda=settings.gae_lambda,
-                   clip_range=settings.clip_range, ent_coef=settings.ent_coef, policy_kwargs=kwargs, **common), {
-                       "pi": arch, "vf": arch}
-    kwargs = {"net_arch": arch, "activation_fn": act_fn}
-    return SAC("MlpPolicy", venv, buffer_size=settings.sac_buffer_size, train_freq=1,
-               gradient_steps=settings.sac_gradient_steps, learning_starts=10 * venv.num_envs, policy_kwargs=kwargs,
-               **common), arch
+        return TQC
+    import stable_baselines3 as sb3
+
+    return {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+
+
+def check_hyperparams(algo: str, hp: Mapping[str, Any]) -> None:
+    """``HyperparamError`` (one line) for values the file's types allow but the run cannot take: a
+    bad name (activation, action mode, reward transform), a non-positive size, a key that is
+    neither the project's nor a keyword of the SB3 class."""
+    if algo not in SB3_ALGORITHMS:
+        raise HyperparamError(f"{algo} is not a stable-baselines3 row ({', '.join(SB3_ALGORITHMS)})")
+    where = f"{algo} hyperparameters"
+    if hp.get("activation", "tanh") not in ACTIVATIONS:
+        raise HyperparamError(f"{where}: unknown activation {hp['activation']!r}; valid: {', '.join(ACTIVATIONS)}")
+    if hp.get("reward_transform", "bounded") not in REWARD_TRANSFORMS:
+        raise HyperparamError(f"{where}: unknown reward_transform {hp['reward_transform']!r}; valid: "
+                              f"{', '.join(REWARD_TRANSFORMS)}")
+    modes = [m.value for m in ActionMode]
+    if hp.get("action_mode", "translational") not in modes:
+        raise HyperparamError(f"{where}: unknown action_mode {hp['action_mode']!r}; valid: {', '.join(modes)}")
+    for key in ("num_swarms", "batch_size", "n_steps", "n_epochs", "buffer_size", "gradient_steps", "train_freq",
+                "n_critics", "n_quantiles"):
+        if key in hp and hp[key] < 1:
+            raise HyperparamError(f"{where}: {key} must be >= 1, got {hp[key]}")
+    if not all(isinstance(w, int) and w >= 1 for w in hp.get("net_arch", [1])):
+        raise HyperparamError(f"{where}: net_arch must list layer widths >= 1, got {hp['net_arch']}")
+    for key in ("cost_cap", "learning_rate"):
+        if key in hp and not hp[key] > 0:
+            raise HyperparamError(f"{where}: {key} must be > 0, got {hp[key]}")
+    if hp.get("pretrain_steps", 0) < 0:
+        raise HyperparamError(f"{where}: pretrain_steps must be >= 0, got {hp['pretrain_steps']}")
+    if importlib.util.find_spec("sb3_contrib" if algo == "tqc" else "stable_baselines3") is None:
+        return  # the missing library is reported by the table row
+    accepted = set(inspect.signature(sb3_class(algo).__init__).parameters)
+    unknown = [k for k in hp if k not in PROJECT_KEYS and k not in accepted]
+    if unknown:
+        raise HyperparamError(f"{where}: {', '.join(unknown)} is neither a project key nor a keyword of "
+                              f"{sb3_class(algo).__name__}")
+
+
+def check_spec(spec: RunSpec) -> None:
+    """``ValueError`` (one line) for a run that cannot start: bad hyperparameters (``check_hyperparams``)
+    or a budget too small for one vector step or one curve evaluation."""
+    check_hyperparams(spec.algo, spec.hyperparams)
+    slots = int(spec.hyperparams["num_swarms"]) * 5
+    if spec.total_steps < slots:
+        raise ValueError(f"--steps {spec.total_steps} is less than one vector step ({slots} agent-steps)")
+    if spec.eval_every and spec.total_steps < spec.eval_every:
+        raise ValueError(f"--steps {spec.total_steps} is too small for one evaluation (every {spec.eval_every} "
+                         f"agent-steps); give more steps or a smaller eval_every")
+
+
+def _number(value: Any) -> Any:
+    """``"0.1"`` -> 0.1 (an ent_coef written as text); other values unchanged."""
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def build_model(algo: str, hp: Mapping[str, Any], venv: Any, seed: int, tensorboard_log: str | None):
+    """``(model, net_arch of the metadata)``: the SB3 model of a row with hyperparameters ``hp``."""
+    arch = list(hp["net_arch"])
+    act_fn = ACTIVATIONS[hp["activation"]]
+    kwargs = {k: _number(v) for k, v in hp.items() if k not in PROJECT_KEYS}
+    common = {"seed": seed, "tensorboard_log": tensorboard_log, "device": "cpu", "verbose": 0}
+    cls = sb3_class(algo)
+    if algo in ON_POLICY:
+        pk = {"net_arch": {"pi": arch, "vf": arch}, "activation_fn": act_fn, "log_std_init": hp["log_std_init"]}
+        return cls("MlpPolicy", venv, policy_kwargs=pk, **kwargs, **common), metadata_arch(algo, hp)
+    pk = {"net_arch": arch, "activation_fn": act_fn}
+    if "n_critics" in hp:
+        pk["n_critics"] = hp["n_critics"]
+    if "n_quantiles" in hp:
+        pk["n_quantiles"] = hp["n_quantiles"]
+    if algo == "td3":
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        dim = venv.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), float(hp["action_noise_std"]) * np.ones(dim))
+    return cls("MlpPolicy", venv, policy_kwargs=pk, **kwargs, **common), arch
+
+
+class CurveCallback(BaseCallback):
+    """Calls ``fn(model)`` whenever ``num_timesteps`` passes the next multiple of ``every`` agent-steps."""
+
+    def __init__(self, every: int, fn: Callable[[Any], None]) -> None:
+        super().__init__()
+        self.every, self.fn = int(every), fn
+        self._next = 0
+
+    def _on_training_start(self) -> None:
+        self._next = (self.model.num_timesteps // self.every + 1) * self.every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next = (self.num_timesteps // self.every + 1) * self.every
+            self.fn(self.model)
+        return True
+
+
+def train_run(spec: RunSpec, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Train ``spec`` (an SB3 row) into its run folder, resuming from the newest checkpoint there
+    (``spec.resume``); returns the finished ``run.json`` (see ``agents.lab.rl_algorithms``)."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    check_spec(spec)
+    torch.set_num_threads(max(1, int(spec.threads)))
+    algo, hp = spec.algo, dict(spec.hyperparams)
+    folder = RunFolder(spec.out)
+    folder.start(spec)
+    out = folder.path
+    env = SwarmVecEnv(hp["num_swarms"], spec.scenario, action_mode=hp["action_mode"],
+                      reward_transform=hp["reward_transform"], cost_cap=hp["cost_cap"])
+    tb = str(out / "tb") if importlib.util.find_spec("tensorboard") is not None else None
+    curve = LearningCurve(folder.curve_csv, spec.curve_seeds)
+    ckpt = folder.latest_checkpoint() if spec.resume else None
+    if ckpt is not None:
+        d, state = ckpt
+        venv = VecMonitor(env)
+        if (d / "vecnormalize.pkl").is_file():
+            venv = VecNormalize.load(str(d / "vecnormalize.pkl"), venv)
+        model = sb3_class(algo).load(str(d / "model.zip"), env=venv, device="cpu", tensorboard_log=tb)
+        if (d / "replay_buffer.pkl").is_file():
+            model.load_replay_buffer(str(d / "replay_buffer.pkl"))
+        model._last_obs = None  # the env starts fresh episodes: SB3 resets it at learn()
+        env.seed(spec.seed + 1 + int(model.num_timesteps))
+        arch = metadata_arch(algo, hp)
+        pretrained, evals = int(state["pretrain_steps"]), int(state["evals"])
+        clock = Clock(float(state["cpu_seconds"]), float(state["wall_seconds"]))
+        curve.keep_until(int(state["agent_steps"]))
+        log(f"{algo} seed {spec.seed}: resumed from the checkpoint at {state['agent_steps']} agent-steps ({out})")
+    else:
+        curve.path.unlink(missing_ok=True)
+        venv = VecMonitor(env)
+        if hp["normalize_reward"]:
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=hp["gamma"])
+        clock = Clock()
+        model, arch = build_model(algo, hp, venv, spec.seed, tb)
+        pretrained, evals = 0, 0
+        if hp.get("pretrain_steps"):
+            loss = pretrain_actor(model, env, hp["pretrain_steps"])
+            pretrained = max(1, hp["pretrain_steps"] // env.num_envs) * env.num_envs
+            log(f"{algo} seed {spec.seed}: actor warm start, {pretrained} agent-steps of the PD teacher, "
+                f"MSE {loss:.2e}")
+            env.seed(spec.seed)
+            model._last_obs = None
+    venv_norm = venv if isinstance(venv, VecNormalize) else None
+    sessions = [*((folder.read() or {}).get("sessions", []) if ckpt is not None else []),
+                pretrained + int(model.num_timesteps) if ckpt is not None else 0]
+    folder.write({**(folder.read() or {}), "sessions": sessions})
+
+    def meta_now(**extra: Any) -> dict[str, Any]:
+        training = {"algorithm": algo, "scenario": spec.scenario, "seed": spec.seed, "total_steps": spec.total_steps,
+                    "steps_done": int(model.num_timesteps), "pretrain_steps_done": pretrained,
+                    "hyperparams": hp, "command": spec.command}
+        meta = policy_metadata(algo, model.policy, env.features, env.scaling, env.public_config, arch,
+                               hp["activation"], training=training, **extra)
+        if "n_quantiles" in hp:
+            meta["network"]["n_quantiles"] = int(hp["n_quantiles"])
+        return meta
+
+    def factory(public_config: PublicConfig) -> RLPolicy:
+        return RLPolicy.from_network(public_config, model.policy, meta_now())
+
+    def checkpoint() -> None:
+        def write(d: Path) -> None:
+            model.save(str(d / "model.zip"))
+            if algo not in ON_POLICY:
+                model.save_replay_buffer(str(d / "replay_buffer.pkl"))
+            if venv_norm is not None:
+                venv_norm.save(str(d / "vecnormalize.pkl"))
+
+        with clock.paused():
+            folder.commit_checkpoint(pretrained + int(model.num_timesteps), write, {
+                "rl_steps": int(model.num_timesteps), "agent_steps": pretrained + int(model.num_timesteps),
+                "pretrain_steps": pretrained, "cpu_seconds": clock.cpu, "wall_seconds": clock.wall,
+                "evals": evals})
+
+    def evaluate_now(mdl: Any) -> None:
+        nonlocal evals
+        with clock.paused():
+            point = evaluate_policy(factory, spec.scenario, spec.curve_seeds, {"action_mode": hp["action_mode"]})
+            row = curve_row(pretrained + int(mdl.num_timesteps), int(mdl.num_timesteps), clock, point)
+            curve.append(row)
+            evals += 1
+            if getattr(mdl, "_logger", None) is not None:
+                for key in ("iae_mean", "violations", "crashes"):
+                    mdl.logger.record(f"curve/{key}", row[key])
+            if spec.progress:
+                print(f"[curve @ {row['agent_steps']} agent-steps] IAE {row['iae_mean']:.4g}, violations "
+                      f"{row['violations']:.4g}, crashes {row['crashes']:.3g}", flush=True)
+        if spec.checkpoint_evals and evals % spec.checkpoint_evals == 0:
+            checkpoint()
+
+    callbacks: list[BaseCallback] = []
+    if spec.progress:
+        callbacks.append(ProgressBarCallback(spec.total_steps, f"{algo} {spec.scenario}"))
+    if spec.eval_every:
+        if ckpt is None:
+            evaluate_now(model)  # the curve's first point: the initial (or warm-started) policy
+        callbacks.append(CurveCallback(spec.eval_every, evaluate_now))
+    if spec.snapshot_every:
+        def snapshot(mdl: Any) -> None:
+            with clock.paused():
+                save_policy(mdl.policy, out / "checkpoints" / f"{spec.name}_{mdl.num_timesteps}", meta_now())
+
+        callbacks.append(CurveCallback(spec.snapshot_every, snapshot))
+    remaining = spec.total_steps - int(model.num_timesteps)
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, tb_log_name=spec.name, reset_num_timesteps=ckpt is None)
+        if spec.checkpoint_evals:
+            checkpoint()  # a kill during the final evaluation does not retrain
+    extra: dict[str, Any] = {"wall_time_s": round(clock.wall, 1), "cpu_time_s": round(clock.cpu, 1)}
+    final = None
+    if spec.final_seeds:
+        final = evaluate_policy(factory, spec.scenario, spec.final_seeds, {"action_mode": hp["action_mode"]})
+        extra["evaluation"] = {"scenario": spec.scenario, "seeds": list(spec.final_seeds),
+                               "metrics": final["summary"]}
+    meta = meta_now(**extra)
+    save_policy(model.policy, out / spec.name, meta)
+    data = {**(folder.read() or {}), "status": "done", "weights": spec.name, "algo": algo, "seed": spec.seed,
+            "scenario": spec.scenario, "agent_steps": pretrained + int(model.num_timesteps),
+            "rl_steps": int(model.num_timesteps), "pretrain_steps": pretrained, "cpu_seconds": round(clock.cpu, 3),
+            "wall_seconds": round(clock.wall, 3), "evaluations": evals, "sessions": sessions,
+            "final": None if final is None else {k: final[k] for k in ("seeds", "iae", "violations", "crashes",
+                                                                       "summary")}}
+    folder.write(data)
+    return data
+
+
+def metadata_arch(algo: str, hp: Mapping[str, Any]) -> dict[str, list[int]] | list[int]:
+    """The ``net_arch`` of the weights metadata: ``{"pi", "vf"}`` for the on-policy rows, a list otherwise."""
+    arch = list(hp["net_arch"])
+    return {"pi": arch, "vf": arch} if algo in ON_POLICY else arch
 
 
 def evaluate_model(policy: nn.Module, meta: dict[str, Any], scenario: str = "paper",
@@ -151,79 +341,6 @@ SUMMARY_METRICS = ("iae", "iae_position", "iae_attitude", "formation_rmse_m", "p
 def summarize(result: Any) -> dict[str, float]:
     """Means over seeds of the headline metrics of an ``agents.lab.evaluation.EvaluationResult``."""
     return {k: float(result.summary[k]["mean"]) for k in SUMMARY_METRICS if k in result.summary}
-
-
-def train(settings: TrainSettings, out_dir: str | Path, name: str | None = None,
-          evaluate_fn: Callable[[nn.Module, dict[str, Any]], dict[str, float]] | None = None,
-          final_eval_seeds: Sequence[int] | None = None,
-          command: str | None = None) -> tuple[Any, dict[str, Any], Path]:
-    """Train ``settings.algorithm`` on the shared-policy adapter; save ``<out_dir>/<name>.{safetensors,json}``.
-
-    Args:
-        out_dir: where weights, checkpoints (``checkpoints/``) and TensorBoard logs (``tb/``) go.
-        name: file stem (default ``<algorithm>_<scenario>``).
-        evaluate_fn: ``(policy, metadata) -> metrics`` for the periodic evaluation (default:
-            ``evaluate_model`` on ``settings.eval_seeds``).
-        final_eval_seeds: seeds of a final evaluation stored in the metadata (None: none).
-        command: the command line, recorded in the metadata.
-    Returns:
-        the SB3 model, the metadata written, the weights prefix.
-    """
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    name = name or f"{settings.algorithm}_{settings.scenario}"
-    env = SwarmVecEnv(settings.num_swarms, settings.scenario, action_mode=settings.action_mode,
-                      reward_transform=settings.reward_transform, cost_cap=settings.cost_cap,
-                      **dict(settings.env_overrides))
-    venv = VecMonitor(env)
-    if settings.normalize_reward:
-        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=settings.gamma)
-    tb = None
-    if importlib.util.find_spec("tensorboard") is not None:
-        tb = str(out / "tb")
-    else:
-        print("tensorboard not installed (pip install 'quad-formation[rl]'): no TensorBoard logs")
-    model, net_arch = _model(settings, venv, tb)
-    if settings.pretrain_steps:
-        loss = pretrain_actor(model, env, settings.pretrain_steps)
-        print(f"actor warm start: {settings.pretrain_steps} agent-steps of the PD teacher, MSE {loss:.2e}")
-        env.seed(settings.seed)
-        model._last_obs = None  # SB3 resets the env at learn()
-
-    def meta_now(**extra: Any) -> dict[str, Any]:
-        training = {**dataclasses.asdict(settings), "steps_done": int(model.num_timesteps), "command": command}
-        training["env_overrides"] = {k: v for k, v in settings.env_overrides}
-        return policy_metadata(settings.algorithm, model.policy, env.features, env.scaling, env.public_config, net_arch,
-                               settings.activation, training=training, **extra)
-
-    evaluate_fn = evaluate_fn or (lambda pol, meta: evaluate_model(pol, meta, settings.scenario, settings.eval_seeds))
-    callbacks = []
-    if settings.progress:
-        callbacks.append(ProgressBarCallback(settings.total_steps, f"{settings.algorithm} {settings.scenario}"))
-    if settings.eval_every:
-        def periodic(mdl, steps):
-            metrics = evaluate_fn(mdl.policy, meta_now())
-            print(f"[eval @ {steps} steps] " + ", ".join(f"{k}={v:.4g}" for k, v in metrics.items()), flush=True)
-            return metrics
-
-        callbacks.append(EveryCallback(settings.eval_every, periodic, "eval"))
-    if settings.checkpoint_every:
-        def checkpoint(mdl, steps):
-            save_policy(mdl.policy, out / "checkpoints" / f"{name}_{steps}", meta_now())
-
-        callbacks.append(EveryCallback(settings.checkpoint_every, checkpoint, "checkpoint"))
-    start = time.perf_counter()
-    model.learn(settings.total_steps, callback=callbacks, tb_log_name=name)
-    wall = time.perf_counter() - start
-    extra: dict[str, Any] = {"wall_time_s": round(wall, 1)}
-    if final_eval_seeds is not None:
-        extra["evaluation"] = {"scenario": settings.scenario, "seeds": list(final_eval_seeds),
-                               "metrics": evaluate_model(model.policy, meta_now(), settings.scenario, final_eval_seeds)}
-    meta = meta_now(**extra)
-    save_policy(model.policy, out / name, meta)
-    return model, meta, out / name
 
 
 def pd_teacher(features: np.ndarray, kp: float = 1.0, kd: float = 1.6) -> np.ndarray:
@@ -270,22 +387,53 @@ def pretrain_actor(model: Any, env: Any, steps: int, epochs: int = 20, noise: fl
 
 # ---------------------------------------------------------------- command line
 
+CLI_HYPERPARAMS = {"action_mode": "action_mode", "swarms": "num_swarms", "pretrain_steps": "pretrain_steps",
+                   "lr": "learning_rate", "log_std_init": "log_std_init", "eval_every": "eval_every"}
+"""train-rl shorthand options -> the hyperparameter they set (``--hyperparams`` wins over them)."""
 
-def train_from_args(args: Any, command: str | None = None) -> dict[str, Any]:
-    """Run ``train`` from the parsed ``quad-formation train-rl`` options (``agents.cli.rl``); options
-    left ``None`` take the ``TrainSettings`` defaults. Returns the metadata written."""
-    torch.set_num_threads(max(1, int(getattr(args, "threads", None) or 1)))
-    names = {"algorithm": "algorithm", "scenario": "scenario", "action_mode": "action_mode", "steps": "total_steps",
-             "swarms": "num_swarms", "seed": "seed", "pretrain_steps": "pretrain_steps", "lr": "learning_rate",
-             "log_std_init": "log_std_init", "eval_every": "eval_every", "checkpoint_every": "checkpoint_every"}
-    given = {field: getattr(args, opt) for opt, field in names.items() if getattr(args, opt, None) is not None}
-    settings = TrainSettings(**given, progress=not getattr(args, "quiet", False))
+
+def spec_from_args(args: Any, command: str | None = None) -> RunSpec:
+    """The ``RunSpec`` of the parsed ``quad-formation train-rl`` options (``agents.cli.rl``); ``ValueError``
+    (one line) for an unknown algorithm, a bad hyperparameter (file or ``--hyperparams``) or budget."""
+    algo = getattr(args, "algo", None) or "ppo"
+    row = get_algorithm(algo)
+    scenario = getattr(args, "scenario", None) or "paper"
+    overrides = {key: getattr(args, opt) for opt, key in CLI_HYPERPARAMS.items()
+                 if getattr(args, opt, None) is not None}
+    overrides.update(parse_overrides(getattr(args, "hyperparams", None) or []))
+    hp = load_hyperparams(algo, scenario, overrides, getattr(args, "hyperparams_file", None))
     n_eval = getattr(args, "final_eval_seeds", 10)
-    seeds = list(range(n_eval)) if n_eval else None
-    _, meta, prefix = train(settings, getattr(args, "out", None) or "runs/rl", getattr(args, "name", None),
-                            final_eval_seeds=seeds, command=command)
-    print(f"wrote {prefix}.safetensors and {prefix}.json ({meta['training']['steps_done']} agent-steps, "
-          f"{meta['wall_time_s']} s)")
-    if "evaluation" in meta:
-        print("evaluation on seeds", seeds, ":", json.dumps(meta["evaluation"]["metrics"]))
-    return meta
+    spec = RunSpec(algo=algo, out=str(getattr(args, "out", None) or "runs/rl"), scenario=scenario,
+                   seed=int(getattr(args, "seed", None) or 0),
+                   total_steps=int(getattr(args, "steps", None) or hp["n_timesteps"]), hyperparams=hp,
+                   eval_every=int(hp["eval_every"]), final_seeds=tuple(range(n_eval)) if n_eval else (),
+                   checkpoint_evals=int(getattr(args, "checkpoint_evals", 2)),
+                   name=getattr(args, "name", None) or f"{algo}_{scenario}", command=command,
+                   progress=not getattr(args, "quiet", False), threads=int(getattr(args, "threads", None) or 1),
+                   resume=bool(getattr(args, "resume", True)),
+                   snapshot_every=int(getattr(args, "checkpoint_every", None) or 0))
+    row.check_spec(spec)
+    return spec
+
+
+def train_from_args(args: Any, command: str | None = None, spec: RunSpec | None = None) -> dict[str, Any]:
+    """Run ``quad-formation train-rl`` (sb3 backend) from its parsed options (or the ``spec`` already
+    made of them); returns the ``run.json``."""
+    from .rl_algorithms import run_training
+
+    spec = spec or spec_from_args(args, command)
+    hp_text = ", ".join(f"{k}={v}" for k, v in spec.hyperparams.items())
+    print(f"{spec.algo} on {spec.scenario}, seed {spec.seed}, {spec.total_steps} agent-steps; hyperparameters: "
+          f"{hp_text}")
+    data = run_training(spec)
+    prefix = Path(spec.out) / data["weights"]
+    print(f"wrote {prefix}.safetensors and {prefix}.json ({data['agent_steps']} agent-steps, "
+          f"{data['cpu_seconds']:.1f} CPU-s of training); curve {Path(spec.out) / 'curve.csv'}")
+    if data.get("final"):
+        print(f"evaluation on seeds {list(spec.final_seeds)}: {json.dumps(data['final']['summary'])}")
+    return data
+
+
+__all__ = ["CLI_HYPERPARAMS", "CurveCallback", "ON_POLICY", "PROJECT_KEYS", "SB3_ALGORITHMS", "build_model",
+           "check_hyperparams", "check_spec", "evaluate_model", "pd_teacher", "pretrain_actor", "sb3_class",
+           "spec_from_args", "summarize", "train_from_args", "train_run", "ALGORITHMS"]

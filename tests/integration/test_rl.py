@@ -204,13 +204,14 @@ def test_shipped_ppo_on_the_paper_scenario():
 
 
 def test_train_sac_smoke(tmp_path):
-    from agents.lab.rl_training import TrainSettings, train
+    from agents.lab.rl_algorithms import HyperparamError, RunSpec, load_hyperparams
+    from agents.lab.rl_training import train_run
 
-    settings = TrainSettings(algorithm="sac", total_steps=600, num_swarms=1, batch_size=32, net_arch=(16,),
-                             activation="relu", sac_gradient_steps=1, progress=False)
-    _, meta, prefix = train(settings, tmp_path, "sac_smoke")
-    assert meta["algorithm"] == "sac" and meta["training"]["steps_done"] >= 600
-    policy = RLPolicy(qf.make_config("paper", action_mode="translational").public(), prefix)
+    hp = load_hyperparams("sac", "paper", {"num_swarms": 1, "batch_size": 32, "net_arch": [16], "gradient_steps": 1,
+                                           "learning_starts": 50})
+    data = train_run(RunSpec("sac", str(tmp_path), total_steps=600, hyperparams=hp, final_seeds=(), name="sac_smoke"))
+    assert data["status"] == "done" and data["rl_steps"] >= 600
+    policy = RLPolicy(qf.make_config("paper", action_mode="translational").public(), tmp_path / "sac_smoke")
     assert policy.name == "sac"
-    with pytest.raises(ValueError, match="PPO only"):
-        TrainSettings(algorithm="sac", pretrain_steps=10)
+    with pytest.raises(HyperparamError, match="unknown hyperparameter 'pretrain_steps'"):
+        load_hyperparams("sac", "paper", {"pretrain_steps": 10})
