@@ -19,6 +19,16 @@ standalone, ``python scripts/bench_mpc.py [--json PATH]``. Figures (after a warm
   the same 50 individuals from the same uniform initial population, ``maxiter=50``,
   ``polish=False``, ``tol=0``) on the same compiled cost: median scipy time / median ours
   (``scipy_ratio_cpu`` in CPU time). ``ours_cost`` / ``scipy_cost``: median final costs.
+- ``gap`` (with ``--gap``; ``--gap-only`` skips the rest): the DE's optimality gap. The MPC problems the
+  policies hand to the DE in closed loop (``GAP_CONTROLLERS``: ``mpc``'s translational problems, ``mpc/fast``'s
+  translational and rotational ones; paper scenario, seeds 0, 1, every few control steps, ``--gap-problems``
+  per subsystem) are solved one by one with ``agents.de.minimize`` (the shipped settings and warm-start seeds)
+  and with the exact-solver reference (``agents.mpc.reference.ExactSolver``: IPOPT from the DE's best, the
+  warm-start seeds and two random points). Both solutions are scored by the same compiled cost; the gap of a
+  problem is ``(J_DE - J_best) / J_best``, ``J_best`` the best either found. Reported per group: median and
+  95th percentile of the gap, the share of problems over 1 %, the share whose best lies in another basin
+  than IPOPT reaches from the DE's best (``other_basin``), and ``time_ratio``, the median time of the
+  reference's IPOPT runs over the DE's (process CPU). Without CasADi the section is skipped with one line.
 """
 
 from __future__ import annotations
@@ -37,6 +47,10 @@ STEPS_DEFAULT = 24
 PROBLEMS_DEFAULT = 8
 CONTROLLERS = ("mpc", "mpc/fast", "rnn_mpc", "rnn_mpc/fast")
 """Presets timed per 0.25 s (``agents.presets``)."""
+GAP_CONTROLLERS = ("mpc", "mpc/fast")
+"""Presets whose closed-loop problems the gap section records."""
+GAP_PROBLEMS_DEFAULT = 300
+GAP_SEEDS = (0, 1)
 
 
 def add_arguments(parser) -> None:
@@ -44,6 +58,12 @@ def add_arguments(parser) -> None:
                         help="translational periods (0.25 s each) per timed repeat")
     parser.add_argument("--mpc-problems", type=int, default=PROBLEMS_DEFAULT,
                         help="translational problems for the scipy comparison")
+    parser.add_argument("--gap", action="store_true",
+                        help="also measure the DE's optimality gap to the exact-solver reference (needs casadi: "
+                             "pip install 'quad-formation[solvers]')")
+    parser.add_argument("--gap-only", action="store_true", help="only the optimality-gap section (implies --gap)")
+    parser.add_argument("--gap-problems", type=int, default=GAP_PROBLEMS_DEFAULT,
+                        help="closed-loop MPC problems per controller and subsystem for --gap")
 
 
 def _record_flight(env, policy, n_steps: int, seed: int):
@@ -122,10 +142,108 @@ def _solve_scipy(problem, config, rng, init_pop):
     return time.perf_counter() - t0, time.process_time() - c0, float(res.fun)
 
 
+def _record_problems(name: str, n_problems: int, seeds=GAP_SEEDS) -> dict[str, list[tuple]]:
+    """One-agent problems ``(cost, low, high, init, de_config)`` the DE got in closed loop, per subsystem:
+    ``name`` flown over ``seeds`` (whole episodes of the paper scenario), every ``stride``-th solve kept so
+    that about ``n_problems`` spread over the episodes."""
+    from agents.presets import make_env, make_policy
+
+    env = make_env(name, "paper")
+    policy = make_policy(name, env.public_config)
+    n_steps = int(round(env.public_config.duration_s * env.public_config.control_hz))
+    spp = policy.spp
+    solves = {"translational": n_steps // spp * len(seeds) * 5}
+    if "rotational" in [k.value for k in policy.solvers]:
+        solves["rotational"] = n_steps * len(seeds) * 5
+    stride = {k: max(1, v // max(1, n_problems)) for k, v in solves.items()}
+    out: dict[str, list[tuple]] = {k: [] for k in solves}
+    count = dict.fromkeys(solves, 0)
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        seen = {k: None for k in solves}
+        while env.agents:
+            actions = policy.act(obs)
+            for key, (cost, low, high, init) in policy.last_problem.items():
+                sub = key.value
+                if seen[sub] is cost:  # this subsystem did not solve this step
+                    continue
+                seen[sub] = cost
+                cfg = policy.solvers[key].de_config
+                for r in range(cost.x0.shape[0]):
+                    if count[sub] % stride[sub] == 0 and len(out[sub]) < n_problems:
+                        out[sub].append((cost.subset([r]), low[r:r + 1].copy(), high[r:r + 1].copy(),
+                                         None if init is None else init[r:r + 1].copy(), cfg))
+                    count[sub] += 1
+            obs, *_ = env.step(actions)
+    env.close()
+    return out
+
+
+def _gap(n_problems: int) -> dict:
+    """The optimality-gap figures (module docstring); ``{"skipped": reason}`` without CasADi."""
+    from agents import de
+
+    try:
+        from agents.mpc.reference import ExactSolver, MissingSolverError
+
+        solver = ExactSolver(n_random=2, seed=0)
+    except MissingSolverError as e:
+        return {"skipped": str(e)}
+    groups = {}
+    for name in GAP_CONTROLLERS:
+        for sub, problems in _record_problems(name, n_problems).items():
+            de_cost, best_cost, t_de, t_ref, other = [], [], [], [], 0
+            for i, (cost, low, high, init, cfg) in enumerate(problems):
+                rng = np.random.default_rng(i)
+                if i == 0:  # first calls: the DE's compiled loop, the NLP's construction
+                    solver.solve(cost, low, high, de.minimize(cost, low, high, rng, cfg, init=init).x[:, None])
+                c0 = time.process_time()
+                res = de.minimize(cost, low, high, rng, cfg, init=init)
+                c1 = time.process_time()
+                seeds = res.x[:, None] if init is None else np.concatenate([res.x[:, None], init], axis=1)
+                out = solver.solve(cost, low, high, seeds)
+                c2 = time.process_time()
+                de_cost.append(float(res.cost[0]))
+                best_cost.append(min(float(res.cost[0]), float(out["cost"][0])))
+                other += int(out["cost"][0] < out["solution_costs"][0, 0] - 1e-6 * abs(out["cost"][0]))
+                t_de.append(c1 - c0)
+                t_ref.append(c2 - c1)
+            d, b = np.array(de_cost), np.array(best_cost)
+            gap = (d - b) / np.maximum(np.abs(b), 1e-12)
+            groups[f"{name} {sub}"] = {
+                "problems": len(d), "gap_median": float(np.median(gap)), "gap_p95": float(np.percentile(gap, 95)),
+                "gap_max": float(gap.max()), "over_1pct": float(np.mean(gap > 0.01)),
+                "other_basin": other / max(1, len(d)),
+                "de_ms": 1e3 * statistics.median(t_de), "reference_ms": 1e3 * statistics.median(t_ref),
+                "time_ratio": statistics.median(t_ref) / statistics.median(t_de),
+                "de_cost_median": float(np.median(d)),
+            }
+    return {"groups": groups, "starts": "DE best, warm-start seeds, 2 random", "seeds": list(GAP_SEEDS)}
+
+
+def _gap_rows(gap: dict) -> list[tuple[str, str]]:
+    if "skipped" in gap:
+        return [("optimality gap (exact-solver reference): skipped", gap["skipped"])]
+    out = []
+    for name, g in gap["groups"].items():
+        out += [(f"DE optimality gap, {name} ({g['problems']} closed-loop problems): median / p95 / max",
+                 f"{100 * g['gap_median']:.3g} / {100 * g['gap_p95']:.3g} / {100 * g['gap_max']:.3g} %"),
+                ("  problems with a gap over 1 % / best not reached by IPOPT from the DE's best (another basin)",
+                 f"{100 * g['over_1pct']:.1f} / {100 * g['other_basin']:.1f} %"),
+                ("  time per problem: DE / IPOPT multi-start (CPU; ratio)",
+                 f"{g['de_ms']:.2f} / {g['reference_ms']:.2f} ms ({g['time_ratio']:.1f}x)")]
+    return out
+
+
 def run(args) -> dict:
     import quad_formation_env as qfe
     from agents.presets import resolve
 
+    gap = _gap(getattr(args, "gap_problems", GAP_PROBLEMS_DEFAULT)) if (
+        getattr(args, "gap", False) or getattr(args, "gap_only", False)) else None
+    if getattr(args, "gap_only", False):
+        return {"gap": gap}
     steps = getattr(args, "mpc_steps", STEPS_DEFAULT)
     n_prob = getattr(args, "mpc_problems", PROBLEMS_DEFAULT)
     repeats = max(1, int(getattr(args, "repeats", 7)))
@@ -215,10 +333,14 @@ def run(args) -> dict:
         "settings": {"n_quads": 5, "pop_size": cfg.pop_size, "generations": cfg.generations,
                      "strategy": cfg.strategy, "periods": steps, "repeats": repeats,
                      "problems": len(picks)},
+        **({"gap": gap} if gap is not None else {}),
     }
 
 
 def rows(result: dict) -> list[tuple[str, str]]:
+    gap = _gap_rows(result["gap"]) if result.get("gap") is not None else []
+    if "settings" not in result:
+        return gap
     s = result["settings"]
     out = []
     for name, cpu in result["period_cpu_ms"].items():
@@ -236,7 +358,7 @@ def rows(result: dict) -> list[tuple[str, str]]:
         ("  problems where ours <= scipy", f"{100 * result['ours_cost_le_scipy_fraction']:.0f} %"),
         ("settings", f"translational NP={s['pop_size']} NC={s['generations']} {s['strategy']}, {s['periods']} "
                      f"periods x {s['repeats']} repeats, {s['problems']} problems"),
-    ]
+    ] + gap
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -314,7 +314,8 @@ class ExactSolver:
 
         Returns ``x (P, D)`` the best candidate by ``cost`` (starts included), ``cost (P,)`` its cost,
         ``nlp_cost (P,)`` the best of IPOPT's solutions alone, ``from_start (P,)`` the index of the
-        start whose IPOPT run gave ``x`` (-1: a start itself was best)."""
+        start whose IPOPT run gave ``x`` (-1: a start itself was best), ``start_costs``, ``solution_costs``
+        ``(P, S)`` the costs of the starts and of IPOPT's solution from each."""
         n = cost.x0.shape[0]
         low, high = (np.ascontiguousarray(np.broadcast_to(b, (n, np.shape(b)[-1])), dtype=float) for b in (low, high))
         starts = np.clip(self.starts(low, high, seeds), low[:, None], high[:, None])
@@ -331,7 +332,7 @@ class ExactSolver:
         rows = np.arange(n)
         k = starts.shape[1]
         return {"x": cands[rows, best].copy(), "cost": c[rows, best], "nlp_cost": c[:, k:].min(axis=1),
-                "from_start": np.where(best >= k, best - k, -1)}
+                "from_start": np.where(best >= k, best - k, -1), "start_costs": c[:, :k], "solution_costs": c[:, k:]}
 
     def refine(self, cost: SubsystemCost, low, high, init, result) -> np.ndarray:
         """``SubsystemMPC.refine``: the best of the DE's solution and IPOPT from it, from the warm-start
@@ -346,7 +347,7 @@ class ExactMPC(HierarchicalMPC):
     """``HierarchicalMPC`` whose subsystem MPCs follow each DE solve with ``ExactSolver`` (harness-only
     reference: the MPC as it would fly with an exact solver of its cost). Nominal model only.
 
-    Args: as ``HierarchicalMPC``; ``n_random``: the random IPOPT starts per problem (``ExactSolver``).
+    Args: as ``HierarchicalMPC`` (the predictor must be the nominal model). ``exact``: its ``ExactSolver``.
     """
 
     name = "mpc/exact"
