@@ -120,8 +120,8 @@ def stream_key_nb(key, stream):
 class DisturbanceSpec(NamedTuple):
     """What the compiled kernels need (``spec(...)``): noise std per substep (6,), wind
     mean (3,), gust std, per-substep decay ``a = exp(-h / tau)`` and kick std
-    ``std sqrt(1 - a^2)``, and whether there is noise / gust at all. The kernels read
-    these fields by name, so any bundle with the same fields works (``core.Consts``)."""
+    ``std sqrt(1 - a^2)``, and whether there is noise / gust at all. The kernels take these
+    fields one by one (``realize_nb``), so any bundle with the same fields works (``core.Consts``)."""
 
     scale: np.ndarray
     wind_mean: np.ndarray
@@ -165,32 +165,35 @@ def spec(disturbance: Disturbance, effects: PlantEffects, substep_s: float) -> D
 
 
 @inner
-def initial_gust_nb(key, dist, gust):
-    """Stationary gust start of an episode into gust (3,)."""
+def initial_gust_nb(key, gust_std, gusty, gust):
+    """Stationary gust start of an episode into gust (3,) (``DisturbanceSpec`` fields ``gust_std``, ``gusty``)."""
     g = stream_key_nb(key, GUST_STREAM)
     for c in range(3):
-        gust[c] = dist.gust_std * normal_nb(g, c) if dist.gusty else 0.0
+        gust[c] = gust_std * normal_nb(g, c) if gusty else 0.0
 
 
 @inner
-def realize_nb(key, t0, n_sub, n_quads, dist, gust, wind, noise):
+def realize_nb(key, t0, n_sub, n_quads, scale, wind_mean, gust_decay, gust_kick, noisy, gusty, gust, wind, noise):
     """Disturbances of substeps t0 .. t0 + n_sub - 1 of one swarm.
 
-    Writes wind (n_sub, 3) [m/s] held over each substep and, when ``dist.noisy``,
-    noise (n_quads, n_sub, 6) velocity increments; advances gust (3,) in place."""
+    Writes wind (n_sub, 3) [m/s] held over each substep and, when ``noisy``,
+    noise (n_quads, n_sub, 6) velocity increments; advances gust (3,) in place. The other
+    arguments are the ``DisturbanceSpec`` fields of the same names, passed one by one: a bundle
+    argument (``core.Consts`` has ~30 fields) is flattened into one machine-code parameter per
+    array field, which makes every caller's and this function's code larger to compile."""
     g = stream_key_nb(key, GUST_STREAM)
     for i in range(n_sub):
         for c in range(3):
-            wind[i, c] = dist.wind_mean[c] + gust[c]
-            if dist.gusty:
-                gust[c] = dist.gust_decay * gust[c] + dist.gust_kick * normal_nb(g, 4 * (t0 + i + 1) + c)
-    if dist.noisy:
+            wind[i, c] = wind_mean[c] + gust[c]
+            if gusty:
+                gust[c] = gust_decay * gust[c] + gust_kick * normal_nb(g, 4 * (t0 + i + 1) + c)
+    if noisy:
         for q in range(n_quads):
             qk = stream_key_nb(key, q)
             for i in range(n_sub):
                 base = 8 * (t0 + i)
                 for c in range(6):
-                    noise[q, i, c] = dist.scale[c] * normal_nb(qk, base + c)
+                    noise[q, i, c] = scale[c] * normal_nb(qk, base + c)
 
 
 def episode_key(rng: np.random.Generator) -> int:
@@ -227,5 +230,6 @@ def realize(key: int, dist: DisturbanceSpec, n_quads: int, t0: int, n_sub: int,
 @njit(**LEAF)
 def _realize_kernel(key, start, t0, n_sub, n_quads, dist, gust, wind, noise):
     if start:
-        initial_gust_nb(key, dist, gust)
-    realize_nb(key, t0, n_sub, n_quads, dist, gust, wind, noise)
+        initial_gust_nb(key, dist.gust_std, dist.gusty, gust)
+    realize_nb(key, t0, n_sub, n_quads, dist.scale, dist.wind_mean, dist.gust_decay, dist.gust_kick, dist.noisy,
+               dist.gusty, gust, wind, noise)

@@ -195,7 +195,7 @@ def gyro_speed_nb(u1, u2, u3, u4, p):
     return rotor_speed_sum_nb(u1, u2, u3, u4, p) if p[P_JR] != 0.0 else 0.0
 
 
-@njit(inline="always", **JIT)
+@inner
 def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
     """d/dt state of one quad as a 12-tuple; s a 12-tuple (or (12,) array), Omega_r given."""
     ux, uy, uz = thrust_direction_nb(s[PHI], s[THETA], s[PSI])
@@ -204,16 +204,20 @@ def deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz):
     return (s[1], ax, s[3], ay, s[5], az, s[7], a1, s[9], a2, s[11], a3)
 
 
-@njit(inline="always", **JIT)
+@inner
 def _axpy12(s, a, k):
     return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3], s[4] + a * k[4],
             s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7], s[8] + a * k[8], s[9] + a * k[9],
             s[10] + a * k[10], s[11] + a * k[11])
 
 
-@njit(inline="always", **JIT)
+@inner
 def rk4_12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz, h):
-    """One RK4 step of length h [s] of one quad in registers: 12-tuple in, 12-tuple out."""
+    """One RK4 step of length h [s] of one quad in registers: 12-tuple in, 12-tuple out.
+
+    It and ``deriv12_nb`` / ``_axpy12`` are compiled functions of their own, which LLVM inlines (the
+    machine code is the same as with numba's ``inline="always"``, which would copy and retype four
+    derivative bodies per RK4 step in every caller: ~1 s more of the first compile)."""
     k1 = deriv12_nb(s, u1, u2, u3, u4, omega_r, p, wx, wy, wz)
     k2 = deriv12_nb(_axpy12(s, 0.5 * h, k1), u1, u2, u3, u4, omega_r, p, wx, wy, wz)
     k3 = deriv12_nb(_axpy12(s, 0.5 * h, k2), u1, u2, u3, u4, omega_r, p, wx, wy, wz)

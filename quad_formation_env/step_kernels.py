@@ -183,7 +183,7 @@ def _reset_nb(c, sw, mask, spread, lo, hi):
             sw.states[m, i, Z] = c.init_pos[i, 2] + spread[m, i, 2] * c.spread_std
             for j in range(c.hover.shape[0]):  # not a slice assignment: its shape check compiles error formatting
                 sw.prev_actions[m, i, j] = c.hover[j]
-        initial_gust_nb(sw.keys[m], c, sw.gust[m])
+        initial_gust_nb(sw.keys[m], c.gust_std, c.gusty, sw.gust[m])
         sw.step_count[m] = 0
         sw.alive[m, :] = True
 
@@ -221,7 +221,8 @@ def core_kernel(op, c, sw, data, mask, out, scratch, loop, hold, lo, hi):
                         out.clipped[m, i] = True
             out.applied[m, :, :] = 0.0
         if active:  # a swarm with every quad done is frozen: no draws, no time
-            realize_nb(sw.keys[m], sw.step_count[m] * c.n_sub, c.n_sub, n, c, sw.gust[m], wind, noise)
+            realize_nb(sw.keys[m], sw.step_count[m] * c.n_sub, c.n_sub, n, c.scale, c.wind_mean, c.gust_decay,
+                       c.gust_kick, c.noisy, c.gusty, sw.gust[m], wind, noise)
             for i in range(n):
                 if not alive[i]:
                     continue
