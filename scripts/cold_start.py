@@ -5,15 +5,15 @@
 Each case runs in a fresh Python subprocess with a fresh temporary ``NUMBA_CACHE_DIR`` (nothing
 compiled yet), and the whole subprocess is timed (interpreter start and imports included):
 
-- ``env``: ``import quad_formation_env``, ``parallel_env()``, ``reset(seed=0)``, one ``step`` (hover actions);
+- ``env``: ``import quad_formation_env``, ``parallel_env()``, ``reset(seed=0)``, one ``step`` (mid-box actions);
 - ``mpc``: ``agents.lab.evaluation.evaluate("mpc", seeds=[0], record=False)``, the first MPC episode;
 - ``compare``: ``quad-formation compare --seeds 0 --no-plots --out TMP`` (every default policy).
 
 Each line prints the case, the wall seconds, the CPU seconds of its processes (user + system: less
 sensitive to other load than the wall time, but a background compile on another core adds to it) and
-``/proc/loadavg`` before the run (the machines are shared: a timing means little without the load). ``--profile`` also lists, for the ``env`` and ``mpc``
-cases, the compiled functions and their seconds (numba's ``numba:compile`` events, inclusive of
-callees compiled meanwhile), longest first.
+``/proc/loadavg`` before the run (the machines are shared: a timing means little without the load).
+``--profile`` also lists, for the ``env`` and ``mpc`` cases, the compiled functions and their seconds
+(numba's ``numba:compile`` events, inclusive of callees compiled meanwhile), longest first.
 """
 
 from __future__ import annotations
