@@ -13,10 +13,12 @@
 #   net_arch (actor), critic_arch, activation, log_std_init: the networks
 #   action_mode, reward_transform, cost_cap: the training env, as SB3 PPO's (SwarmVecEnv)
 #   reward_scale     multiplies the training reward (value targets near 1)
-# Sized for 2 CPU cores: about 10k agent-steps/s of training on a loaded 2-core machine.
+# Training throughput (2-core machine, load 7-9, one thread): 7.8k agent-steps per CPU-second,
+# 1.3 x stable-baselines3 PPO's (ppo.yml) measured beside it, so an equal CPU budget is
+# benchmark_steps = 1.3 x ppo.yml's.
 defaults:
   n_timesteps: 2000000
-  benchmark_steps: 2000000
+  benchmark_steps: 2500000
   eval_every: 200000
   num_swarms: 32
   rollout_steps: 32

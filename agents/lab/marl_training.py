@@ -287,18 +287,18 @@ def _ortho_init(mlp, gain_last: float) -> None:
     from torch import nn
 
     net = mlp.get_stateful_net()
-    linears = [m for m in net.modules() if isinstance(m, nn.Linear)]
-    for k, lin in enumerate(linears):
-        w = lin.weight
-        gain = gain_last if k == len(linears) - 1 else math.sqrt(2.0)
-        with torch.no_grad():
-            if w.ndim == 3:  # unshared parameters: one matrix per agent
-                for i in range(w.shape[0]):
-                    nn.init.orthogonal_(w[i], gain=gain)
-            else:
-                nn.init.orthogonal_(w, gain=gain)
+    linears = _linears(net)
+    with torch.no_grad():
+        for k, lin in enumerate(linears):
+            nn.init.orthogonal_(lin.weight, gain=gain_last if k == len(linears) - 1 else math.sqrt(2.0))
             lin.bias.zero_()
     mlp.from_stateful_net(net)
+
+
+def _linears(net) -> list:
+    from torch import nn
+
+    return [m for m in net.modules() if isinstance(m, nn.Linear)]
 
 
 def build_modules(algo: str, env, settings: MARLSettings):
@@ -360,24 +360,16 @@ def sb3_policy(actor, critic, algo: str, settings: MARLSettings, features_size: 
     with torch.random.fork_rng(devices=[]):  # SB3's init must not move the training's generator
         policy = build_policy(meta)
     net = actor.module[0].module  # TensorDictModule -> Sequential(MultiAgentMLP, AddStateIndependentNormalScale)
-    mean = [m for m in net[0].get_stateful_net().modules() if isinstance(m, torch.nn.Linear)]
-    state = {}
-    for i, lin in enumerate(mean[:-1]):
-        state[f"mlp_extractor.policy_net.{2 * i}.weight"], state[f"mlp_extractor.policy_net.{2 * i}.bias"] = \
-            lin.weight, lin.bias
-    state["action_net.weight"], state["action_net.bias"] = mean[-1].weight, mean[-1].bias
-    state["log_std"] = net[1].state_independent_scale
+    state = {"log_std": net[1].state_independent_scale}
+    nets = [("policy_net", "action_net", _linears(net[0].get_stateful_net()))]
     if algo == "ippo":
-        vals = [m for m in critic.module.get_stateful_net().modules() if isinstance(m, torch.nn.Linear)]
-    else:
-        vals = None
-    for key, tensor in policy.state_dict().items():
-        if key.startswith(("mlp_extractor.value_net.", "value_net.")):
-            if vals is None:
-                state[key] = torch.zeros_like(tensor)
-            else:
-                k = 2 * len(vals) - 2 if key.startswith("value_net.") else int(key.split(".")[2])
-                state[key] = getattr(vals[k // 2], key.rsplit(".", 1)[1])
+        nets.append(("value_net", "value_net", _linears(critic.module.get_stateful_net())))
+    for trunk, head, linears in nets:
+        for i, lin in enumerate(linears):
+            name = f"mlp_extractor.{trunk}.{2 * i}" if i < len(linears) - 1 else head
+            state[f"{name}.weight"], state[f"{name}.bias"] = lin.weight, lin.bias
+    for key, tensor in policy.state_dict().items():  # the MAPPO critic is not exported: zeros
+        state.setdefault(key, torch.zeros_like(tensor))
     policy.load_state_dict({k: v.detach().clone().float() for k, v in state.items()}, strict=True)
     policy.set_training_mode(False)
     return policy, arch
@@ -570,7 +562,7 @@ def train_run(spec, log=print) -> dict[str, Any]:
                 optim.step()
             collector.update_policy_weights_()
             steps += batch_steps
-            if spec.progress:
+            if spec.progress and (steps // batch_steps) % 20 == 0:
                 log(f"{algo}: {steps} agent-steps, training reward "
                     f"{batch['next', GROUP, 'reward'].mean().item() / s.reward_scale:.3f} per quad-step, critic loss "
                     f"{terms['loss_critic'].item():.3g}, {clock.cpu:.0f} CPU-s")
