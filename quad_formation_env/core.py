@@ -66,7 +66,7 @@ from .step_kernels import (  # noqa: F401 (Consts, Swarms, Outputs: re-exported)
     step_parallel,
 )
 from .threads import PARALLEL_LOCK, PARALLEL_MIN_QUADS, THREADS_ENV, entry_point, resolve_threads  # noqa: F401
-from .warmup import announce_if_cold
+from .warmup import announce_if_cold, compile_callees_in_background, stop_callee_helpers
 
 
 class SwarmCore:
@@ -99,6 +99,8 @@ class SwarmCore:
         self.action_low, self.action_high, self.action_names = action_bounds(config)
         self.action_dim = len(self.action_low)
         self.translational = config.action_mode == "translational"
+        # first run only: the kernel's callees compile on another core while this process compiles the kernel
+        compile_callees_in_background(f"{__package__}.step_kernels:callee_specs", config.action_mode)
         self.n_substeps = config.n_substeps
         self.dt_s = config.control_dt_s
         self.n_steps = config.n_steps
@@ -171,6 +173,7 @@ class SwarmCore:
             announce_if_cold("translational" if self.translational else "env", specs, seconds=ONE_MODE_SECONDS)
             dispatcher, args = specs[0]
             self._kernel = entry_point(dispatcher, *args)
+            stop_callee_helpers()
         return self._kernel
 
     def _run(self, op: int, data: np.ndarray, mask: np.ndarray, out: Outputs) -> None:

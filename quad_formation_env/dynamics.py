@@ -148,10 +148,14 @@ def rotor_speed_sum_nb(u1, u2, u3, u4, p):
     e = u4 / p[P_D]
     w24 = 0.5 * (s + e)
     w13 = 0.5 * (s - e)
-    o4 = math.sqrt(max(0.5 * (w24 + u2 / p[P_B]), 0.0))
-    o2 = math.sqrt(max(0.5 * (w24 - u2 / p[P_B]), 0.0))
-    o3 = math.sqrt(max(0.5 * (w13 + u3 / p[P_B]), 0.0))
-    o1 = math.sqrt(max(0.5 * (w13 - u3 / p[P_B]), 0.0))
+    # max(a, 0.0) written out as numba's max computes it (``0.0 if 0.0 > a else a``, NaN kept): the same bits
+    # without compiling numba's max as a function of its own (a cold start compiles every such helper)
+    a4, a2 = 0.5 * (w24 + u2 / p[P_B]), 0.5 * (w24 - u2 / p[P_B])
+    a3, a1 = 0.5 * (w13 + u3 / p[P_B]), 0.5 * (w13 - u3 / p[P_B])
+    o4 = math.sqrt(0.0 if 0.0 > a4 else a4)
+    o2 = math.sqrt(0.0 if 0.0 > a2 else a2)
+    o3 = math.sqrt(0.0 if 0.0 > a3 else a3)
+    o1 = math.sqrt(0.0 if 0.0 > a1 else a1)
     return o2 + o4 - o1 - o3
 
 

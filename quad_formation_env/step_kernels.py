@@ -106,7 +106,10 @@ def _post_swarm_nb(m, c, sw, out, evaluate, ref_vel, ref_acc):
         rewards.crash_reasons_nb(states, alive, c.settings, reasons)
     else:
         reasons[:] = 0
-    k = min(sw.step_count[m], table.shape[0] - 1 - h)
+    # min / max written out as numba computes them (``min(a, b)``: ``b if b < a else a``; ``max``: ``b if b > a
+    # else a``; NaN kept alike): the same bits without compiling numba's min and max as functions of their own
+    last = table.shape[0] - 1 - h
+    k = last if last < sw.step_count[m] else sw.step_count[m]
     time_up = evaluate and sw.step_count[m] >= c.n_steps
     for i in range(n):
         ok = alive[i] and reasons[i] == 0
@@ -147,7 +150,8 @@ def _post_swarm_nb(m, c, sw, out, evaluate, ref_vel, ref_acc):
         for t in range(terms.shape[1]):
             total += terms[i, t]
         out.rewards[m, i] = total
-    time_left = max(c.n_steps - sw.step_count[m], 0) / c.n_steps
+    steps_left = c.n_steps - sw.step_count[m]
+    time_left = (0 if 0 > steps_left else steps_left) / c.n_steps
     d_com = c.settings[rewards.S_D_COM]
     for i in range(n):
         write_obs_nb(states, i, ref_pos[i], ref_vel[i], ref_acc, preview[i], out.attitude_ref[m, i], c.offsets, ld,
@@ -215,7 +219,9 @@ def core_kernel(op, c, sw, data, mask, out, scratch, loop, hold, lo, hi):
                         out.actions[m, i, j] = sw.prev_actions[m, i, j]
                         continue
                     x = data[m, i, j]
-                    v = min(max(x, c.low[j]), c.high[j])
+                    lo, hi = c.low[j], c.high[j]
+                    v = lo if lo > x else x  # min(max(x, lo), hi) as numba computes it (see _post_swarm_nb)
+                    v = hi if hi < v else v
                     out.actions[m, i, j] = v
                     if v != x:
                         out.clipped[m, i] = True
@@ -239,6 +245,39 @@ def core_kernel(op, c, sw, data, mask, out, scratch, loop, hold, lo, hi):
             for i in range(n):
                 for j in range(a):
                     sw.prev_actions[m, i, j] = out.actions[m, i, j]
+
+
+def callee_specs(mode: str = "thrust_torque") -> list[tuple]:
+    """``[(dispatcher, example arguments)]`` of the compiled functions ``core_kernel`` calls in action mode
+    ``mode``, with the exact types it passes them, in the order its compile starts them, a function before
+    those it calls (the disturbances, the action mode's physics and the RK4 pieces under it, the crash
+    predicates, the reward terms, the observations), for ``warmup.compile_callees_in_background``. Builds
+    arrays only (compiles nothing); a test checks these are the specializations the kernel compiles."""
+    from . import dynamics
+    from .attitude import closed_loop_quad_nb
+
+    translational = mode == "translational"
+    f, i, b, u = np.zeros, np.int64(0), np.bool_(False), np.uint64(0)
+    v, m, t = f(1), f((1, 1)), f((1, 1, 1))
+    z = 0.0
+    s12 = (z,) * 12
+    ints, flags = f(1, np.int64), f(1, np.bool_)
+    physics = ([(closed_loop_quad_nb, (v, v, z, v, v, v, v, v, m, m, z, i, v, v))] if translational else
+               [(dynamics.zoh_quad_nb, (v, v, v, m, m, z, i, v))])
+    return [
+        (initial_gust_nb, (u, z, b, v)),
+        (realize_nb, (u, i, i, i, v, v, z, z, b, b, v, m, t)),
+        *physics,
+        (dynamics.load12_nb, (v,)),
+        (dynamics.gyro_speed_nb, (z, z, z, z, v)),
+        (dynamics.rk4_12_nb, (s12, z, z, z, z, z, v, z, z, z, z)),
+        (dynamics.add_noise12_nb, (s12, m, i)),
+        (dynamics.store12_nb, (s12, v)),
+        (rewards.crash_reasons_nb, (m, flags, v, ints)),
+        (rewards.reward_terms_nb, (m, flags, ints, m, m, m, m, m, v, f((1, 1), np.bool_), v, v, m,
+                                   f((1, 1), np.int64))),
+        (write_obs_nb, (m, i, v, v, v, m, v, m, i, z, z, ints, z, f(1, np.float32))),
+    ]
 
 
 @njit(parallel=True, **JIT)

@@ -244,6 +244,123 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.terminate()
 
 
+_helpers: dict[str, subprocess.Popen] = {}  # compile_callees_in_background's children, by spec list
+HELPER_FIRST_FILE = 1000
+"""The first cache data file number a helper child writes (``_helper_main``); numba's own writes count from 1."""
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def compile_callees_in_background(specs: str, *args: str) -> bool:
+    """Before this process compiles a kernel whose callees are cold: start a child that compiles them on
+    another core, last needed first, while this process compiles the kernel from the other end.
+
+    ``specs``: ``"module:function"`` returning the callees' ``Spec`` list, in the order the kernel's compile
+    starts them, a function before those it calls (called with ``args``, strings). numba looks a callee up in
+    its on-disk cache when a caller's compile reaches it, so this process loads what the child finished; the
+    child stops at the first callee it finds cached (this process got there first) or when
+    ``stop_callee_helpers`` says so. The machine code is the same either way (a cache entry holds the
+    callee's optimized module, which the caller links in as it would link a fresh compile). Not started with
+    one core, with ``QUAD_FORMATION_BACKGROUND_COMPILE=0``, while another background compile runs, or when
+    every callee is cached. Once per spec list and process. True
+    when it started one."""
+    key = ":".join((specs, *args))
+    if key in _helpers or os.environ.get(BACKGROUND_ENV, "1") == "0" or _cores() < 2:
+        return False
+    _helpers[key] = None  # type: ignore[assignment]  # looked at
+    if any(p.poll() is None for p in _background.values()):
+        return False
+    module, func = specs.split(":")
+    if all(is_cached(d, a) for d, a in getattr(importlib.import_module(module), func)(*args)):
+        return False
+    code = f"from {__name__} import _helper_main; _helper_main({specs!r}, *{args!r})"
+    try:
+        proc = subprocess.Popen([sys.executable, "-c", code], env=_child_env(), stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return False
+    _helpers[key] = proc
+    atexit.register(_reap, proc)
+    return True
+
+
+def stop_callee_helpers() -> None:
+    """Tell the children of ``compile_callees_in_background`` to stop (the kernel they helped is compiled): each
+    exits at once, or after the cache write it is in (no wait here)."""
+    for proc in _helpers.values():
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+
+
+def _reap(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def _helper_main(specs: str, *args: str) -> None:
+    """The child of ``compile_callees_in_background``: compile the spec list's callees, last first, until one is
+    cached already.
+
+    Its cache writes are safe to race with the parent's and to stop at any moment: it writes a callee's data
+    file (under a number from ``HELPER_FIRST_FILE``, which numba's own writes, counting from 1, do not reach)
+    before adding it to the index, both by atomic renames, and SIGTERM waits for a write in progress. It never
+    loads from the cache (the parent's writes put the index entry first): what it links in, it compiled."""
+    import itertools
+    import signal
+
+    from numba.core import caching
+
+    state = {"saving": False, "stop": False}
+
+    def on_term(signum: int, frame: Any) -> None:
+        if not state["saving"]:
+            os._exit(0)
+        state["stop"] = True
+
+    def no_load(self: Any, sig: Any, target_context: Any) -> None:
+        target_context.refresh()  # as numba's load_overload does before looking
+        return None
+
+    def save(self: Any, key: Any, data: Any) -> None:
+        state["saving"] = True
+        try:
+            overloads = self._load_index()
+            if key in overloads:
+                return
+            taken = set(overloads.values())
+            name = next(n for n in map(self._data_name, itertools.count(HELPER_FIRST_FILE)) if n not in taken)
+            self._save_data(name, data)
+            overloads = self._load_index()  # again: the parent may have written it meanwhile
+            if key not in overloads:
+                overloads[key] = name
+                self._save_index(overloads)
+        finally:
+            state["saving"] = False
+            if state["stop"]:
+                os._exit(0)
+
+    signal.signal(signal.SIGTERM, on_term)
+    caching.Cache.load_overload = no_load
+    caching.IndexDataCacheFile.save = save
+    module, func = specs.split(":")
+    for dispatcher, example in reversed(getattr(importlib.import_module(module), func)(*args)):
+        sig = tuple(numba.typeof(a) for a in example)
+        if sig in dispatcher.overloads:
+            continue
+        if is_cached(dispatcher, example):
+            break
+        dispatcher.compile(sig)
+
+
 def prepare(names: Sequence[str], workers: int = 1, file: TextIO | None = None) -> bool:
     """Before a run whose processes use groups ``names``: if some are cold, say so on stderr and compile
     them (in ``workers`` processes), so the run's workers start with every kernel in the cache.

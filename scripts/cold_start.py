@@ -10,7 +10,8 @@ compiled yet), and the whole subprocess is timed (interpreter start and imports 
 - ``compare``: ``quad-formation compare --seeds 0 --no-plots --out TMP`` (every default policy).
 
 Each line prints the case, the wall seconds, the CPU seconds of its processes (user + system: less
-sensitive to other load than the wall time, but a background compile on another core adds to it) and
+sensitive to other load than the wall time, but a background compile on another core adds to it; for
+``env`` and ``mpc`` split into the main process's and its child processes') and
 ``/proc/loadavg`` before the run (the machines are shared: a timing means little without the load).
 ``--profile`` also lists, for the ``env`` and ``mpc`` cases, the compiled functions and their seconds
 (numba's ``numba:compile`` events, inclusive of callees compiled meanwhile), longest first.
@@ -41,6 +42,14 @@ from agents.lab.evaluation import evaluate
 evaluate("mpc", seeds=[0], record=False)
 """,
 }
+
+SPLIT = """
+import atexit as _atexit, resource as _resource, sys as _sys
+def _split():
+    s, c = _resource.getrusage(_resource.RUSAGE_SELF), _resource.getrusage(_resource.RUSAGE_CHILDREN)
+    print(f"SPLIT {s.ru_utime + s.ru_stime} {c.ru_utime + c.ru_stime}", file=_sys.stderr)
+_atexit.register(_split)  # registered first: runs last, after the helper processes are reaped
+"""
 
 PROFILE = """
 import json, time, sys
@@ -76,7 +85,7 @@ def run_case(name: str, profile: bool = False) -> tuple[float, float, list]:
             cmd = [sys.executable, "-c", "import sys; from agents.cli.__main__ import main; sys.exit(main())",
                    "compare", "--seeds", "0", "--no-plots", "--out", out, "--quiet"]
         else:
-            cmd = [sys.executable, "-c", (PROFILE if profile else "") + CASES[name]]
+            cmd = [sys.executable, "-c", SPLIT + (PROFILE if profile else "") + CASES[name]]
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -86,11 +95,13 @@ def run_case(name: str, profile: bool = False) -> tuple[float, float, list]:
         if proc.returncode:
             sys.stderr.write(proc.stdout + proc.stderr)
             raise SystemExit(f"case {name} failed (exit code {proc.returncode})")
-        rows = []
+        rows, split = [], None
         for line in proc.stderr.splitlines():
             if line.startswith("PROFILE "):
                 rows = json.loads(line[len("PROFILE "):])
-        return wall, cpu, rows
+            if line.startswith("SPLIT "):
+                split = tuple(float(x) for x in line.split()[1:])
+        return wall, cpu, rows, split
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,10 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         walls, cpus = [], []
         for r in range(args.repeats):
             load = loadavg()
-            wall, cpu, rows = run_case(name, args.profile and name != "compare")
+            wall, cpu, rows, split = run_case(name, args.profile and name != "compare")
             walls.append(wall)
             cpus.append(cpu)
-            print(f"{name}: {wall:.2f} s wall, {cpu:.2f} s CPU  (repeat {r + 1}, load before {load})", flush=True)
+            per = f" = {split[0]:.2f} main + {split[1]:.2f} helpers" if split else ""
+            print(f"{name}: {wall:.2f} s wall, {cpu:.2f} s CPU{per}  (repeat {r + 1}, load before {load})",
+                  flush=True)
             if rows:
                 for secs, fn, depth in sorted(rows, reverse=True)[:40]:
                     print(f"    {secs:6.2f} s  {'  ' * depth}{fn}")

@@ -94,3 +94,59 @@ def test_a_run_warms_up_the_groups_of_its_policies_keeping_dependent_groups_toge
     assert set(groups_for(["package.module:attr"])) >= {"env", "translational", "mpc", "rnn", "pid", "rl"}
     bins = balance(["env", "translational", "vector", "mpc", "rnn", "pid", "rl"], 2)
     assert len(bins) == 2 and any(b[:1] == ["env"] and {"translational", "vector"} <= set(b) for b in bins)
+
+
+CALLEES = """
+import json, numba
+import quad_formation_env as qf
+from quad_formation_env.step_kernels import callee_specs
+missing = []
+for mode in ("thrust_torque", "translational"):
+    env = qf.parallel_env(action_mode=mode)
+    env.reset(seed=0)
+    missing += [f"{mode}: {d.py_func.__name__}" for d, a in callee_specs(mode)
+                if tuple(numba.typeof(x) for x in a) not in d.overloads]
+print(json.dumps(missing))
+"""
+
+DIGEST = """
+import hashlib
+import numpy as np
+import quad_formation_env as qf
+env = qf.parallel_env("paper")
+obs, _ = env.reset(seed=3)
+h = hashlib.sha256()
+for t in range(3):
+    acts = {a: env.action_space(a).low + (0.2 + 0.1 * t) * (env.action_space(a).high - env.action_space(a).low)
+            for a in env.agents}
+    obs, rew, *_ = env.step(acts)
+    for a in sorted(obs):
+        h.update(np.asarray(obs[a]).tobytes() + np.float64(rew[a]).tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_the_callee_specs_are_the_specializations_the_core_kernel_compiles(tmp_path):
+    """The background helper compiles exactly what the kernel's compile then loads (a different signature
+    would be wasted work, and two processes writing different entries of one index could lose one)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT),
+           "QUAD_FORMATION_BACKGROUND_COMPILE": "0"}
+    run = subprocess.run([sys.executable, "-c", CALLEES], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout.strip().splitlines()[-1]) == []
+
+
+@pytest.mark.slow
+def test_a_cold_start_with_the_background_helper_steps_the_same_bits(tmp_path):
+    """Cold with the callees compiled by the helper process (the default), cold without, and warm from the
+    helper's cache: the same observations and rewards."""
+    digests = []
+    for sub, background in (("helper", "1"), ("alone", "0"), ("helper", "0")):
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / sub), "PYTHONPATH": str(ROOT),
+               "QUAD_FORMATION_BACKGROUND_COMPILE": background}
+        run = subprocess.run([sys.executable, "-c", DIGEST], cwd=ROOT, env=env, capture_output=True, text=True,
+                             timeout=600)
+        assert run.returncode == 0, run.stderr
+        digests.append(run.stdout.strip().splitlines()[-1])
+    assert digests[0] == digests[1] == digests[2]
