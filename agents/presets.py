@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import importlib.metadata
+import json
 import re
 import warnings
 from collections.abc import Callable, Mapping
@@ -66,23 +67,80 @@ class Preset:
     """Importable modules it needs beyond the default install."""
     harness_only: bool = False
     """A reference row that the harness builds with the plant (never a shipped controller)."""
+    tuning: Tuning | None = None
+    """How the tuning protocol chose its settings (``TUNED_DIR``); None: not in the protocol."""
 
+
+@dataclass(frozen=True)
+class Tuning:
+    """The tuning protocol's record of one preset (``quad-formation tune``, file ``TUNED_DIR/<stem>.json``).
+
+    The protocol gives every preset of the comparison tables the same trial budget on the same tuning
+    seeds; its best trial is adopted when it beats the settings the preset had before (``value <
+    shipped_value``, mean IAE over the tuning seeds with Table 2 violations under 5 %), else they are kept."""
+
+    trials: int
+    seeds: tuple[int, ...]
+    value: float
+    """Mean IAE of the best trial on the tuning seeds."""
+    shipped_value: float
+    """Mean IAE of the settings before tuning, on the same seeds (trial 0 of the study)."""
+    adopted: bool
+    kwargs: Mapping[str, Any]
+    """The tuned constructor keywords (applied only when ``adopted``)."""
+    command: str
+
+    @classmethod
+    def load(cls, path: Path) -> Tuning:
+        """Read a tuned-preset file (``TUNED_FORMAT``); ``ValueError`` when it is not one."""
+        data = json.loads(path.read_text())
+        if data.get("format") != TUNED_FORMAT:
+            raise ValueError(f"{path} is not a tuned preset (format {TUNED_FORMAT!r})")
+        adopted = data["trial"] != 0 and data["value"] < data["shipped_value"]
+        return cls(int(data["complete_trials"]), tuple(data["seeds"]), float(data["value"]),
+                   float(data["shipped_value"]), adopted, MappingProxyType(dict(data["kwargs"])), data["command"])
+
+    def line(self) -> str:
+        """One line for the tables, e.g. ``tuned, 20 trials on seeds 100-119: IAE 1.082 -> 1.060``."""
+        seeds = f"{self.seeds[0]}-{self.seeds[-1]}" if list(self.seeds) == list(
+            range(self.seeds[0], self.seeds[-1] + 1)) else ",".join(map(str, self.seeds))
+        head = f"{self.trials} trials on seeds {seeds}"
+        if self.adopted:
+            return f"tuned, {head}: IAE {self.shipped_value:.4g} -> {self.value:.4g}"
+        return f"kept, {head}: no trial beat its IAE {self.shipped_value:.4g}"
+
+
+def file_stem(name: str) -> str:
+    """A policy name as a file-name part: ``/`` -> ``+``, every other character but letters, digits, ``_``
+    and ``-`` -> ``_`` (``mpc/fast`` -> ``mpc+fast``); results files are ``<policy>@<scenario>...``, and
+    neither part contains ``@``."""
+    return "".join(c if c.isalnum() or c in "-_+" else "_" for c in name.replace("/", "+"))
+
+
+TUNED_DIR = Path(__file__).resolve().parent / "tuned"
+"""The tuning protocol's results, one tuned-preset file per preset (``<file_stem>.json``)."""
 
 PRESETS: dict[str, Preset] = {}
 """Every preset, in registration order."""
 
 
 def register(name: str, entry_point: str, kwargs: Mapping[str, Any] | None = None, *, label: str, summary: str,
-             requires: tuple[str, ...] = (), harness_only: bool = False) -> Preset:
-    """Add a preset to ``PRESETS`` (``ValueError`` for a bad or taken name or entry point)."""
+             requires: tuple[str, ...] = (), harness_only: bool = False, tuned: bool = False) -> Preset:
+    """Add a preset to ``PRESETS`` (``ValueError`` for a bad or taken name or entry point).
+
+    ``tuned``: the preset is in the tuning protocol; its record ``TUNED_DIR/<file_stem(name)>.json``, when
+    there, is read now and its keywords applied over ``kwargs`` where the protocol adopted them."""
     if not _NAME.match(name):
         raise ValueError(f"preset name {name!r} must be 'family' or 'family/variant' (lower case, digits, _ and -)")
     if name in PRESETS or name in DEPRECATED:
         raise ValueError(f"preset {name!r} is already registered")
     if entry_point.count(":") != 1:
         raise ValueError(f"entry point {entry_point!r} must be 'package.module:attribute'")
-    PRESETS[name] = Preset(name, entry_point, MappingProxyType(dict(kwargs or {})), label, summary,
-                           tuple(requires), harness_only)
+    record = TUNED_DIR / f"{file_stem(name)}.json"
+    tuning = Tuning.load(record) if tuned and record.is_file() else None
+    kwargs = {**(kwargs or {}), **(tuning.kwargs if tuning is not None and tuning.adopted else {})}
+    PRESETS[name] = Preset(name, entry_point, MappingProxyType(kwargs), label, summary, tuple(requires),
+                           harness_only, tuning)
     return PRESETS[name]
 
 
@@ -105,27 +163,27 @@ _PID, _MPC, _RL = "agents.pid:CascadedPID", "agents.mpc:HierarchicalMPC", "agent
 _RATE_LIMITED = {"rate_limits": "table2"}
 
 register("pid", _PID, {"hierarchy": "builtin"}, label="PID",
-         summary="position PID over the env's built-in attitude loop")
+         summary="position PID over the env's built-in attitude loop", tuned=True)
 register("pid/fast", _PID, {"hierarchy": "fast"}, label="PID (20 Hz attitude)",
-         summary="position PID 4 Hz over its own attitude PID at 20 Hz")
+         summary="position PID 4 Hz over its own attitude PID at 20 Hz", tuned=True)
 register("pid/fast-rate-limited", _PID, {"hierarchy": "fast", "gains": "fast_rate_limited"},
          label="PID (20 Hz attitude, rate-limited)",
          summary="pid/fast with the rate setpoint clamped to Table 2's 1 rad/s")
 register("pid/paper", _PID, {"hierarchy": "paper"}, label="PID (both 4 Hz)",
          summary="cascaded PID, both loops at the paper's 4 Hz")
 register("mpc", _MPC, {"hierarchy": "builtin"}, label="MPC (nominal model)",
-         summary="translational DE-MPC (nominal model) over the env's built-in attitude loop")
+         summary="translational DE-MPC (nominal model) over the env's built-in attitude loop", tuned=True)
 register("mpc/fast", _MPC, {"hierarchy": "fast"}, label="MPC (20 Hz rotational MPC)",
-         summary="translational DE-MPC 4 Hz over a rotational DE-MPC at 20 Hz (nominal model)")
+         summary="translational DE-MPC 4 Hz over a rotational DE-MPC at 20 Hz (nominal model)", tuned=True)
 register("mpc/fast-rate-limited", _MPC, {"hierarchy": "fast", **_RATE_LIMITED},
          label="MPC (20 Hz rotational MPC, Table 2 rates)",
          summary="mpc/fast whose rotational MPC also penalizes Euler rates beyond Table 2")
 register("mpc/paper", _MPC, {"hierarchy": "paper"}, label="MPC (paper: both 4 Hz)",
          summary="the paper's literal hierarchy: both DE-MPCs at 4 Hz (nominal model)")
 register("rnn_mpc", _MPC, {"hierarchy": "builtin", "predictor": "rnn"}, label="RNN-DE-MPC",
-         summary="translational RNN-DE-MPC (shipped RNN) over the env's built-in attitude loop")
+         summary="translational RNN-DE-MPC (shipped RNN) over the env's built-in attitude loop", tuned=True)
 register("rnn_mpc/fast", _MPC, {"hierarchy": "fast", "predictor": "rnn"}, label="RNN-DE-MPC (20 Hz rotational MPC)",
-         summary="RNN-DE-MPC 4 Hz over a rotational RNN-DE-MPC at 20 Hz")
+         summary="RNN-DE-MPC 4 Hz over a rotational RNN-DE-MPC at 20 Hz", tuned=True)
 register("rnn_mpc/paper", _MPC, {"hierarchy": "paper", "predictor": "rnn"}, label="RNN-DE-MPC (paper: both 4 Hz)",
          summary="the paper's RNN-DE-MPC: both loops at 4 Hz")
 register("ppo", _RL, {}, label="PPO", summary="the shipped SB3 PPO policy, shared by all quads, over the built-in loop")
@@ -213,6 +271,11 @@ class PolicySpec:
         loops = getattr(self.factory(), "loops", None)
         return loops(**{**self.kwargs, **kwargs}) if loops is not None else "user policy (loops not declared)"
 
+    def tuning(self) -> Tuning | None:
+        """The tuning protocol's record of the preset this spec names (None for anything else)."""
+        preset = PRESETS.get(self.name) if self.kind == "preset" else None
+        return preset.tuning if preset is not None and preset.entry_point == self.target else None
+
     def __call__(self, public_config, **kwargs: Any):
         """``build`` with more constructor ``kwargs``: a spec acts like the policy class it names."""
         return self.with_kwargs(**kwargs).build(public_config)
@@ -229,13 +292,6 @@ class PolicySpec:
     def file_stem(self) -> str:
         """This spec's name as a file-name part (``file_stem``)."""
         return file_stem(self.name)
-
-
-def file_stem(name: str) -> str:
-    """A policy name as a file-name part: ``/`` -> ``+``, every other character but letters, digits, ``_``
-    and ``-`` -> ``_`` (``mpc/fast`` -> ``mpc+fast``); results files are ``<policy>@<scenario>...``, and
-    neither part contains ``@``."""
-    return "".join(c if c.isalnum() or c in "-_+" else "_" for c in name.replace("/", "+"))
 
 
 _WARNED: set[str] = set()

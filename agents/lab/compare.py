@@ -246,6 +246,25 @@ def loop_texts(policies: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def tuning_texts(policies: Sequence[str]) -> dict[str, str]:
+    """``{policy: how the tuning protocol set it}`` (``agents.presets.Tuning.line``) for the policies the
+    protocol covers, and ``"not in the tuning protocol"`` for the other presets."""
+    from agents.presets import resolve
+
+    out = {}
+    for p in policies:
+        try:
+            spec = resolve(p)
+        except Exception:  # noqa: BLE001 -- reported when it is skipped
+            continue
+        tuning = spec.tuning()
+        if tuning is not None:
+            out[p] = tuning.line()
+        elif spec.kind == "preset":
+            out[p] = "not in the tuning protocol"
+    return out
+
+
 def compare(policies: Sequence[str] = DEFAULT_POLICIES, scenario: str = "paper",
             seeds: Sequence[int] = COMPARE_SEEDS, overrides: dict[str, Any] | None = None,
             record: bool = True, progress: bool = True, log: Callable[[str], None] = print,
@@ -254,7 +273,8 @@ def compare(policies: Sequence[str] = DEFAULT_POLICIES, scenario: str = "paper",
     ``run``: ``executor``, ``store_dir``, ``resume`` of ``run_study``."""
     case = Case(scenario, scenario, dict(overrides or {}))
     return run_study(kind, [case], policies, seeds, record=record, progress=progress, log=log,
-                     settings={"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(policies)},
+                     settings={"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(policies),
+                               "tuning": tuning_texts(policies)},
                      **run)
 
 
@@ -268,7 +288,7 @@ def compare_tables(hierarchy: str = "fast", scenario: str = "paper", seeds: Sequ
         raise ValueError(f"unknown hierarchy {hierarchy!r}; valid: {sorted(HIERARCHY_POLICIES)}")
     case = Case(scenario, scenario, dict(overrides or {}))
     plans = [(kind, [case], pols, {"scenario": scenario, "overrides": case.overrides, "loops": loop_texts(pols),
-                                   "hierarchy": hierarchy})
+                                   "tuning": tuning_texts(pols), "hierarchy": hierarchy})
              for kind, pols in (("compare", INNER_LOOP_POLICIES), ("compare_hierarchy", HIERARCHY_POLICIES[hierarchy]))]
     first, second = run_studies(plans, seeds, record, progress, log, **run)
     return first, second

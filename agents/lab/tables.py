@@ -128,4 +128,12 @@ def hierarchy_table(data: dict[str, Any], case: str | None = None) -> str:
     head = ["controller", "loops (rates)", "IAE (eq. 48)", f"IAE / {label(ref_name)} (paired, 95 % CI)",
             "Table 2 violations (share of rate samples)", "formation RMSE [m]", "min. distance [m]", "collisions",
             "crashes", "control ms / 0.25 s (wall, at the run's load)", "completed"]
-    return _md(head, rows) + _skip_notes(data, [case])
+    return _md(head, rows) + _skip_notes(data, [case]) + tuning_note(data)
+
+
+def tuning_note(data: dict[str, Any]) -> str:
+    """The line under a table saying how each row's settings were tuned (``settings["tuning"]``)."""
+    tuning = data["settings"].get("tuning") or {}
+    parts = [f"{label(p)}: {tuning[p]}" for p in data["policies"] if p in tuning]
+    return ("\n\nTuning (`quad-formation tune`, the same trial budget and tuning seeds for every row): "
+            + "; ".join(parts) + ".") if parts else ""
