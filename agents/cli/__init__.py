@@ -2,7 +2,7 @@
 
 ``COMMANDS`` is the explicit command table, in help order: one ``Subcommand(name, help,
 add_arguments, run)`` row per command, taken from the command-group modules
-(``evaluate``: evaluate, generate-data, render; ``rl``: train-rl; ``rnn``: train-rnn,
+(``evaluate``: evaluate, generate-data, render; ``rl``: train-rl, rl-benchmark; ``rnn``: train-rnn,
 predict-report; ``compare``: compare, sweep, generalize; ``tune``: tune; ``policies``: policies). Nothing
 registers itself at import. To add a command, write ``add_arguments(parser)`` (every option with a help text)
 and ``run(args) -> exit code`` in a group module, add its row to that module's ``COMMANDS``

@@ -66,6 +66,8 @@ def _add_train_rl(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-every", type=int, default=None,
                    help="agent-steps between learning-curve evaluations on seeds 10-19 (hyperparameter eval_every; "
                         "0: none)")
+    p.add_argument("--curve-seeds", type=parse_seeds, default=None, metavar="SEEDS",
+                   help="seeds of the learning-curve evaluations (default 10-19, apart from the final 0-9)")
     p.add_argument("--checkpoint-every", type=int, default=None,
                    help="agent-steps between weights snapshots in checkpoints/ (default 0: none)")
     p.add_argument("--checkpoint-evals", type=int, default=2, metavar="K",
@@ -94,7 +96,7 @@ def _invalid_algorithm(e: ValueError, option: str) -> UsageError:
 def _run_train_rl(args: argparse.Namespace) -> int:
     from agents.lab.executors import MissingExtraError
 
-    sb3_only = [o for o in ("swarms", "pretrain_steps", "eval_every", "hyperparams", "hyperparams_file")
+    sb3_only = [o for o in ("swarms", "pretrain_steps", "eval_every", "hyperparams", "hyperparams_file", "curve_seeds")
                 if getattr(args, o)]
     if args.backend == "rllib" and sb3_only:
         raise UsageError(f"--{sb3_only[0].replace('_', '-')} is an sb3 option; --backend rllib does not take it")

@@ -2,7 +2,7 @@
 # Every key the project does not read itself is a keyword of stable_baselines3.A2C.
 defaults:
   n_timesteps: 2000000
-  benchmark_steps: 2000000
+  benchmark_steps: 13000000  # 12000 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 200000
   num_swarms: 16
   action_mode: translational

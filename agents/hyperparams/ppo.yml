@@ -13,7 +13,7 @@
 # Every other key is a keyword of stable_baselines3.PPO.
 defaults:
   n_timesteps: 2000000
-  benchmark_steps: 2000000
+  benchmark_steps: 10000000  # 10000 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 200000
   num_swarms: 16
   action_mode: translational

@@ -5,7 +5,7 @@
 # per train_freq; ent_coef is "auto", "auto_<init>" or a number written as text.
 defaults:
   n_timesteps: 1000000
-  benchmark_steps: 1000000
+  benchmark_steps: 1700000  # 1600 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 100000
   num_swarms: 16
   action_mode: translational

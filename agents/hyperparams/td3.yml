@@ -3,7 +3,7 @@
 # the project does not read itself is a keyword of stable_baselines3.TD3 (units as in sac.yml).
 defaults:
   n_timesteps: 1000000
-  benchmark_steps: 1000000
+  benchmark_steps: 2800000  # 2600 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 100000
   num_swarms: 16
   action_mode: translational

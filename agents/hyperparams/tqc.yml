@@ -3,7 +3,7 @@
 # Every key the project does not read itself is a keyword of sb3_contrib.TQC (units as in sac.yml).
 defaults:
   n_timesteps: 1000000
-  benchmark_steps: 1000000
+  benchmark_steps: 700000  # 650 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 100000
   num_swarms: 16
   action_mode: translational

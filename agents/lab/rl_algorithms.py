@@ -63,6 +63,7 @@ import importlib
 import importlib.util
 import json
 import math
+import os
 import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -507,7 +508,7 @@ class LearningCurve:
                 w = csv.DictWriter(f, self.columns, extrasaction="ignore")
                 w.writeheader()
                 for r in rows:
-                    w.writerow({k: _cell(r.get(k)) for k in self.columns})
+                    w.writerow(self._cells(r))
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(self.path, write)
@@ -516,8 +517,11 @@ class LearningCurve:
         if not self.path.is_file():
             self._rewrite([])
         with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, self.columns, extrasaction="ignore").writerow({k: _cell(row.get(k))
-                                                                             for k in self.columns})
+            csv.DictWriter(f, self.columns, extrasaction="ignore").writerow(self._cells(row))
+
+    def _cells(self, row: Mapping[str, Any]) -> dict[str, str]:
+        return {k: _cell(int(row[k]) if k in ("agent_steps", "rl_steps") and row.get(k) is not None else row.get(k))
+                for k in self.columns}
 
 
 def _cell(x: Any) -> str:
@@ -568,6 +572,15 @@ def curve_row(agent_steps: int, rl_steps: int, clock: Clock, point: Mapping[str,
     return row
 
 
+def touch_tree(folder: str | Path) -> None:
+    """Set the modification time of every file under ``folder`` to now (contents unchanged): a reused
+    output is an output of this run too, so the command's manifest lists it (``agents.lab.manifest``
+    moves the files a previous manifest listed and this run did not write)."""
+    for p in Path(folder).rglob("*"):
+        if p.is_file():
+            os.utime(p)
+
+
 def run_training(spec: RunSpec, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run ``spec`` through its algorithm's train function, or return the ``run.json`` of the
     finished run already in ``spec.out`` (``log`` says it is reused). ``MissingExtraError``,
@@ -577,6 +590,7 @@ def run_training(spec: RunSpec, log: Callable[[str], None] = print) -> dict[str,
     if spec.resume:
         done = folder.finished(spec)
         if done is not None:
+            touch_tree(folder.path)
             log(f"{spec.algo} seed {spec.seed}: finished run reused ({folder.path})")
             return {**done, "reused": True}
     folder.check(spec)
@@ -677,5 +691,5 @@ class RunPolicy(RLPolicy):
 __all__ = ["ALGORITHMS", "Algorithm", "CURVE_COLUMNS", "CURVE_SEEDS", "Clock", "FINAL_SEEDS", "HYPERPARAMS_DIR",
            "HyperparamError", "LearningCurve", "RunConflictError", "RunFolder", "RunPolicy", "RunSpec",
            "algorithm_names", "build_network", "check_value", "curve_row", "evaluate_policy", "get_algorithm",
-           "load_hyperparams", "load_network", "parse_overrides", "register_algorithm", "run_training",
+           "load_hyperparams", "load_network", "parse_overrides", "register_algorithm", "run_training", "touch_tree",
            "run_weights"]

@@ -43,10 +43,13 @@ against CPU-seconds, one column per scenario), ``profiles.png`` (performance pro
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+import os
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,14 +73,17 @@ from .rl_algorithms import (
 
 BENCH_EXTRA = "pip install 'quad-formation[bench]'"
 BOOTSTRAP_REPS = 2000
-"""Bootstrap replications of the final-score intervals (500 per point of the curves)."""
+"""Bootstrap replications of the final-score intervals (300 per point of the curves, 500 for the profiles)."""
 CPU_BUDGET_S = 1080.0
 """Training CPU-seconds per run that the files' ``benchmark_steps`` are sized for (see the module docstring)."""
-THROUGHPUT = {"ppo": 2410.0, "a2c": 2770.0, "sac": 265.0, "td3": 430.0, "tqc": 140.0}
-"""Measured training agent-steps per CPU-second (two runs at a time on the 2-core development machine,
-the paper scenario, the files' hyperparameters): ``benchmark_steps`` = ``CPU_BUDGET_S`` x this,
-rounded. Re-measure with ``quad-formation train-rl --algo NAME --steps N --eval-every 0`` (its
-``run.json`` has ``rl_steps`` and ``cpu_seconds``)."""
+THROUGHPUT = {"ppo": 10000.0, "a2c": 12000.0, "sac": 1600.0, "td3": 2600.0, "tqc": 650.0}
+"""Measured training agent-steps per CPU-second on the 2-core development machine (two runs at a time
+beside other jobs, load 4-9; the paper scenario, the files' hyperparameters; PPO 8.3k-13.5k, A2C 14k,
+SAC 1.75k, TD3 2.7k, TQC 0.7k, the off-policy ones including their ``learning_starts``):
+``benchmark_steps`` = ``CPU_BUDGET_S`` x this, rounded. On an idle machine a CPU-second goes further
+(the shipped PPO: 27.6k agent-steps/s), so a run then spends less than its budget, in proportion for
+every algorithm. Re-measure with ``quad-formation train-rl --algo NAME --steps N --eval-every 0``
+(its ``run.json`` has ``rl_steps`` and ``cpu_seconds``)."""
 
 
 @dataclass(frozen=True)
@@ -257,6 +263,7 @@ def reference_results(plan: BenchmarkPlan, executor: Any = None, log: Callable[[
     except (OSError, ValueError):
         cached = None
     if isinstance(cached, dict) and cached.get("settings") == key:
+        os.utime(path)  # a reused output (the command's manifest lists it)
         log(f"references reused ({path.name})")
         return cached["results"]
     out: dict[str, dict[str, dict[str, Any]]] = {}
@@ -288,11 +295,57 @@ def normalized_scores(iae: Sequence[float], reference_iae: Sequence[float]) -> n
     return np.where(ok, ref / np.where(ok, x, 1.0), 0.0)
 
 
+@contextlib.contextmanager
+def _quiet_arch() -> Iterator[None]:
+    """rliable hands ``random_state`` to arch, which warns that the keyword is deprecated."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*random_state is deprecated.*")
+        warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
+        yield
+
+
 def _iqm_ci(score_dict: Mapping[str, np.ndarray], reps: int, seed: int = 0) -> tuple[dict, dict]:
+    """rliable's IQM with its stratified bootstrap percentile interval (95 %), seeded."""
     from rliable import library, metrics
 
-    return library.get_interval_estimates(dict(score_dict), lambda s: np.array([metrics.aggregate_iqm(s)]),
-                                          reps=reps, random_state=np.random.RandomState(seed))
+    with _quiet_arch():
+        return library.get_interval_estimates(dict(score_dict), lambda s: np.array([metrics.aggregate_iqm(s)]),
+                                              reps=reps, random_state=np.random.RandomState(seed))
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """``P(X > Y)`` of rliable (``rliable.metrics.probability_of_improvement``): per task (column) the
+    Mann-Whitney statistic over the runs (rows), ``P(x > y) + P(x = y) / 2`` over all run pairs, averaged
+    over tasks."""
+    return float(_poi(np.asarray(x, dtype=float)[None], np.asarray(y, dtype=float)[None])[0])
+
+
+def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``probability_of_improvement`` of each of ``B`` resamples: ``x (B, n, T)``, ``y (B, m, T)`` -> ``(B,)``."""
+    gt = (x[:, :, None, :] > y[:, None, :, :]).mean(axis=(1, 2))
+    eq = (x[:, :, None, :] == y[:, None, :, :]).mean(axis=(1, 2))
+    return (gt + 0.5 * eq).mean(axis=-1)
+
+
+def poi_interval(x: np.ndarray, y: np.ndarray, reps: int = BOOTSTRAP_REPS, seed: int = 1,
+                 size: float = 0.95) -> tuple[float, tuple[float, float]]:
+    """``(P(X > Y), (lo, hi))`` with rliable's stratified bootstrap (runs of ``x`` and of ``y`` resampled
+    with replacement within each task, independently) and its percentile interval. Computed here, in
+    one vectorized pass: rliable's own loop (a scipy Mann-Whitney test per task and replication) took
+    about 40 s per pair at 2000 replications on the development machine."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    rng = np.random.default_rng(seed)
+    cols_x, cols_y = np.arange(x.shape[1])[None, None, :], np.arange(y.shape[1])[None, None, :]
+    point = probability_of_improvement(x, y)
+    draws = []
+    for start in range(0, reps, 500):
+        b = min(500, reps - start)
+        xi = rng.integers(0, x.shape[0], (b, x.shape[0], x.shape[1]))
+        yi = rng.integers(0, y.shape[0], (b, y.shape[0], y.shape[1]))
+        draws.append(_poi(x[xi, cols_x], y[yi, cols_y]))
+    est = np.concatenate(draws)
+    tail = 100.0 * (1.0 - size) / 2.0
+    return point, (float(np.percentile(est, tail)), float(np.percentile(est, 100.0 - tail)))
 
 
 def steps_to_reach(rows: Sequence[Mapping[str, float]], threshold: float) -> float | None:
@@ -305,8 +358,6 @@ def steps_to_reach(rows: Sequence[Mapping[str, float]], threshold: float) -> flo
 
 def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapping[str, Any]) -> dict[str, Any]:
     """The benchmark table (JSON-ready, with its ``markdown``) from finished runs and the references."""
-    from rliable import library, metrics
-
     base = plan.references[0]
     scores: dict[str, np.ndarray] = {}
     rows: list[dict[str, Any]] = []
@@ -329,12 +380,8 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
         if mats:
             scores[algo] = np.stack(mats)
     point, ci = _iqm_ci(scores, BOOTSTRAP_REPS)
-    pairs = {f"{a}>{ref}": (scores[a], scores[ref]) for a in plan.algos if a in scores for ref in plan.references}
-    if pairs:
-        poi, poi_ci = library.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
-                                                     random_state=np.random.RandomState(1))
-    else:
-        poi, poi_ci = {}, {}
+    poi = {f"{a}>{ref}": poi_interval(scores[a], scores[ref]) for a in plan.algos if a in scores
+           for ref in plan.references}
     ref_curve = {s: float(np.nanmean(refs[base][s]["curve"]["iae"])) for s in plan.scenarios}
     for name in [*plan.references, *plan.algos]:
         if name not in scores:
@@ -359,8 +406,7 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
                        wall_seconds=float(np.mean([r["wall_seconds"] for r in rs])))
             for ref in plan.references:
                 k = f"{name}>{ref}"
-                row[f"p_improve_{ref}"] = float(poi[k])
-                row[f"p_improve_{ref}_ci"] = [float(poi_ci[k][0]), float(poi_ci[k][1])]
+                row[f"p_improve_{ref}"], row[f"p_improve_{ref}_ci"] = poi[k][0], list(poi[k][1])
             reach = []
             for r in rs:
                 curve = LearningCurve(Path(plan.out) / run_folder_name(name, r["scenario"], r["seed"]) / "curve.csv",
@@ -423,7 +469,7 @@ def markdown(table: Mapping[str, Any], references: Sequence[str]) -> str:
 # ---------------------------------------------------------------- figures and files
 
 
-def curve_bands(plan: BenchmarkPlan, algo: str, scenario: str, refs: Mapping[str, Any], reps: int = 500
+def curve_bands(plan: BenchmarkPlan, algo: str, scenario: str, refs: Mapping[str, Any], reps: int = 300
                 ) -> dict[str, np.ndarray] | None:
     """IQM and 95 % band over runs x curve seeds of the normalized curve score at each evaluation:
     ``{"steps", "cpu", "iqm", "lo", "hi"}`` (evaluations common to every run), or None without curves."""
@@ -490,7 +536,8 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
     score_dict = {k: np.asarray(v) for k, v in table["scores"].items()}
     top = max([1.5, *(float(np.max(v)) for v in score_dict.values() if v.size)])
     taus = np.linspace(0.0, top, 61)
-    profiles, profile_cis = library.create_performance_profile(score_dict, taus, reps=500)
+    with _quiet_arch():
+        profiles, profile_cis = library.create_performance_profile(score_dict, taus, reps=500)
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, prof in profiles.items():
         (line,) = ax.plot(taus, prof, label=name, ls="--" if name in plan.references else "-")
@@ -506,5 +553,6 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
 
 
 __all__ = ["BENCH_EXTRA", "BOOTSTRAP_REPS", "BenchmarkPlan", "CPU_BUDGET_S", "THROUGHPUT", "aggregate", "curve_bands",
-           "markdown", "normalized_scores", "plan", "plan_from_args", "reference_results", "run_benchmark",
-           "run_folder_name", "run_task", "split_overrides", "steps_to_reach", "write_outputs"]
+           "markdown", "normalized_scores", "plan", "plan_from_args", "poi_interval", "probability_of_improvement",
+           "reference_results", "run_benchmark", "run_folder_name", "run_task", "split_overrides", "steps_to_reach",
+           "write_outputs"]

@@ -21,8 +21,8 @@ The run folder (``agents.lab.rl_algorithms.RunFolder``): the final weights ``<na
 seeds 10-19 through the harness; also at step 0), TensorBoard logs in ``tb/`` when ``tensorboard``
 is installed (extra ``rl``), resume checkpoints in ``resume/`` every ``checkpoint_evals`` curve
 points and at the end of training (SB3 model zip with the optimizer state, the replay buffer of
-the off-policy rows, the ``VecNormalize`` statistics), weights snapshots in ``checkpoints/`` every
-``snapshot_every`` agent-steps.
+the off-policy rows, the ``VecNormalize`` statistics; removed when the run has finished),
+weights snapshots in ``checkpoints/`` every ``snapshot_every`` agent-steps.
 
 Why this recipe (PPO): with the env's raw reward (unbounded squared errors) and a random start,
 PPO did not improve in 0.4M steps (quads that sag away get costs of 10^3-10^4 per step); the
@@ -39,6 +39,7 @@ from __future__ import annotations
 import importlib.util
 import inspect
 import json
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,7 @@ from quad_formation_env.config import ActionMode, PublicConfig
 
 from .rl_algorithms import (
     ALGORITHMS,
+    CURVE_SEEDS,
     Clock,
     HyperparamError,
     LearningCurve,
@@ -249,7 +251,14 @@ def train_run(spec: RunSpec, log: Callable[[str], None] = print) -> dict[str, An
     def factory(public_config: PublicConfig) -> RLPolicy:
         return RLPolicy.from_network(public_config, model.policy, meta_now())
 
+    last_checkpoint = [pretrained + int(model.num_timesteps) if ckpt is not None else -1]
+
     def checkpoint() -> None:
+        steps = pretrained + int(model.num_timesteps)
+        if steps == last_checkpoint[0]:
+            return
+        last_checkpoint[0] = steps
+
         def write(d: Path) -> None:
             model.save(str(d / "model.zip"))
             if algo not in ON_POLICY:
@@ -276,7 +285,7 @@ def train_run(spec: RunSpec, log: Callable[[str], None] = print) -> dict[str, An
             if spec.progress:
                 print(f"[curve @ {row['agent_steps']} agent-steps] IAE {row['iae_mean']:.4g}, violations "
                       f"{row['violations']:.4g}, crashes {row['crashes']:.3g}", flush=True)
-        if spec.checkpoint_evals and evals % spec.checkpoint_evals == 0:
+        if spec.checkpoint_evals and evals % spec.checkpoint_evals == 0 and mdl.num_timesteps > 0:
             checkpoint()
 
     callbacks: list[BaseCallback] = []
@@ -312,6 +321,7 @@ def train_run(spec: RunSpec, log: Callable[[str], None] = print) -> dict[str, An
             "final": None if final is None else {k: final[k] for k in ("seeds", "iae", "violations", "crashes",
                                                                        "summary")}}
     folder.write(data)
+    shutil.rmtree(folder.resume_dir, ignore_errors=True)  # a finished run is never resumed
     return data
 
 
@@ -407,11 +417,15 @@ def spec_from_args(args: Any, command: str | None = None) -> RunSpec:
                    seed=int(getattr(args, "seed", None) or 0),
                    total_steps=int(getattr(args, "steps", None) or hp["n_timesteps"]), hyperparams=hp,
                    eval_every=int(hp["eval_every"]), final_seeds=tuple(range(n_eval)) if n_eval else (),
+                   curve_seeds=tuple(getattr(args, "curve_seeds", None) or CURVE_SEEDS),
                    checkpoint_evals=int(getattr(args, "checkpoint_evals", 2)),
                    name=getattr(args, "name", None) or f"{algo}_{scenario}", command=command,
                    progress=not getattr(args, "quiet", False), threads=int(getattr(args, "threads", None) or 1),
                    resume=bool(getattr(args, "resume", True)),
                    snapshot_every=int(getattr(args, "checkpoint_every", None) or 0))
+    both = sorted(set(spec.curve_seeds) & set(spec.final_seeds))
+    if both and spec.eval_every:
+        raise ValueError(f"--curve-seeds overlap the final evaluation's seeds in {both}; keep them apart")
     row.check_spec(spec)
     return spec
 
