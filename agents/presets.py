@@ -67,8 +67,10 @@ class Preset:
     """Importable modules it needs beyond the default install."""
     harness_only: bool = False
     """A reference row that the harness builds with the plant (never a shipped controller)."""
+    tuned: bool = False
+    """In the tuning protocol (the comparison tables' controllers)."""
     tuning: Tuning | None = None
-    """How the tuning protocol chose its settings (``TUNED_DIR``); None: not in the protocol."""
+    """How the protocol chose its settings (``TUNED_DIR``); None: not in it, or its study not run yet."""
 
 
 @dataclass(frozen=True)
@@ -140,7 +142,7 @@ def register(name: str, entry_point: str, kwargs: Mapping[str, Any] | None = Non
     tuning = Tuning.load(record) if tuned and record.is_file() else None
     kwargs = {**(kwargs or {}), **(tuning.kwargs if tuning is not None and tuning.adopted else {})}
     PRESETS[name] = Preset(name, entry_point, MappingProxyType(kwargs), label, summary, tuple(requires),
-                           harness_only, tuning)
+                           harness_only, tuned, tuning)
     return PRESETS[name]
 
 
@@ -271,10 +273,15 @@ class PolicySpec:
         loops = getattr(self.factory(), "loops", None)
         return loops(**{**self.kwargs, **kwargs}) if loops is not None else "user policy (loops not declared)"
 
+    def preset(self) -> Preset | None:
+        """The preset this spec names (None for a module, an entry point, a zip or a tuned file)."""
+        preset = PRESETS.get(self.name) if self.kind == "preset" else None
+        return preset if preset is not None and preset.entry_point == self.target else None
+
     def tuning(self) -> Tuning | None:
         """The tuning protocol's record of the preset this spec names (None for anything else)."""
-        preset = PRESETS.get(self.name) if self.kind == "preset" else None
-        return preset.tuning if preset is not None and preset.entry_point == self.target else None
+        preset = self.preset()
+        return preset.tuning if preset is not None else None
 
     def __call__(self, public_config, **kwargs: Any):
         """``build`` with more constructor ``kwargs``: a spec acts like the policy class it names."""

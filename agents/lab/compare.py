@@ -247,8 +247,8 @@ def loop_texts(policies: Sequence[str]) -> dict[str, str]:
 
 
 def tuning_texts(policies: Sequence[str]) -> dict[str, str]:
-    """``{policy: how the tuning protocol set it}`` (``agents.presets.Tuning.line``) for the policies the
-    protocol covers, and ``"not in the tuning protocol"`` for the other presets."""
+    """``{policy: how the tuning protocol set it}`` (``agents.presets.Tuning.line``) for every preset:
+    tuned or kept by the protocol, hand-tuned where its study has not been run, or outside the protocol."""
     from agents.presets import resolve
 
     out = {}
@@ -257,11 +257,11 @@ def tuning_texts(policies: Sequence[str]) -> dict[str, str]:
             spec = resolve(p)
         except Exception:  # noqa: BLE001 -- reported when it is skipped
             continue
-        tuning = spec.tuning()
-        if tuning is not None:
-            out[p] = tuning.line()
-        elif spec.kind == "preset":
-            out[p] = "not in the tuning protocol"
+        preset = spec.preset()
+        if preset is not None:
+            out[p] = (preset.tuning.line() if preset.tuning is not None
+                      else "hand-tuned, its protocol study not run yet" if preset.tuned
+                      else "not in the tuning protocol")
     return out
 
 
