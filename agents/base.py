@@ -96,3 +96,9 @@ class PolicyBase:
             row, col = np.argwhere(bad)[0]
             raise ValueError(f"observation of {live[row]} has a non-finite value at index {col}")
         return obs, live
+
+
+class MissingExtraError(RuntimeError):
+    """An optional dependency is not installed; the message names the ``pip install`` of its extra.
+    The CLI prints it as one line and exits 1, before any episode."""
+

@@ -46,6 +46,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Any
 
+from agents.base import MissingExtraError
+
 from . import interrupts
 
 RAY_EXTRA = "pip install 'quad-formation[ray]'"
@@ -82,10 +84,6 @@ def _one_thread_env():
                 os.environ.pop(var, None)
             else:
                 os.environ[var] = old
-
-
-class MissingExtraError(RuntimeError):
-    """An optional dependency is not installed; the message names the extra to install."""
 
 
 @dataclass

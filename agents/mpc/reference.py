@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.base import MissingExtraError
 from quad_formation_env import dynamics
 from quad_formation_env.params import P_ARM, P_G, P_IXX, P_IYY, P_IZZ, P_MASS
 
@@ -61,7 +62,7 @@ from .policy import HierarchicalMPC
 SOLVERS_EXTRA = "pip install 'quad-formation[solvers]'"
 
 
-class MissingSolverError(RuntimeError):
+class MissingSolverError(MissingExtraError):
     """CasADi (the ``solvers`` extra) is not installed; the message names the command that installs it."""
 
 
