@@ -151,8 +151,9 @@ def _add_rl_benchmark(p: argparse.ArgumentParser) -> None:
                    help="seeds of the learning-curve evaluations (default 10-19; keep them apart from --final-seeds)")
     p.add_argument("--references", default="pid,mpc", metavar="LIST",
                    help="controllers the runs are compared with: the first normalizes the scores (default pid,mpc)")
+    p.add_argument("--bootstrap-reps", type=positive_int, default=2000, metavar="N",
+                   help="bootstrap replications of the intervals (default 2000; the curves use at most 300)")
     _add_algorithm_options(p)
-    p.set_defaults(hyperparams=[])
     p.add_argument("--checkpoint-evals", type=int, default=2, metavar="K",
                    help="a resume checkpoint every K curve evaluations and at the end of training (default 2)")
     add_executor_options(p)

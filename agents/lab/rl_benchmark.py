@@ -102,6 +102,8 @@ class BenchmarkPlan:
     resume: bool = True
     budgets: Mapping[str, int] = field(default_factory=dict)
     """``"<algo>@<scenario>"`` -> RL agent-steps of each of its runs."""
+    reps: int = BOOTSTRAP_REPS
+    """Bootstrap replications of the final-score intervals."""
 
 
 def run_folder_name(algo: str, scenario: str, seed: int) -> str:
@@ -127,7 +129,7 @@ def plan(out: str | Path, algos: Sequence[str], seeds: Sequence[int], scenarios:
          steps: int | None = None, evals: int = 20, hyperparams: Sequence[str] = (),
          references: Sequence[str] = ("pid", "mpc"), final_seeds: Sequence[int] = FINAL_SEEDS,
          curve_seeds: Sequence[int] = CURVE_SEEDS, checkpoint_evals: int = 2, resume: bool = True,
-         command: str | None = None) -> BenchmarkPlan:
+         command: str | None = None, reps: int = BOOTSTRAP_REPS) -> BenchmarkPlan:
     """A checked ``BenchmarkPlan``: ``ValueError`` (one line) for an unknown algorithm, scenario or
     reference, a bad hyperparameter, overlapping seed sets, a budget too small for one evaluation, a
     run folder that holds another run; ``MissingExtraError`` (naming the ``pip install``) for a
@@ -163,6 +165,8 @@ def plan(out: str | Path, algos: Sequence[str], seeds: Sequence[int], scenarios:
                          f"evaluation")
     if evals < 1:
         raise ValueError(f"--evals must be >= 1, got {evals}")
+    if reps < 100:
+        raise ValueError(f"--bootstrap-reps must be >= 100, got {reps}")
     overrides = split_overrides(hyperparams, algos)
     specs, budgets = [], {}
     for scenario in scenarios:
@@ -185,14 +189,14 @@ def plan(out: str | Path, algos: Sequence[str], seeds: Sequence[int], scenarios:
                 specs.append(spec)
     return BenchmarkPlan(Path(out), tuple(algos), tuple(int(s) for s in seeds), tuple(scenarios), tuple(specs),
                          tuple(references), tuple(int(s) for s in final_seeds), tuple(int(s) for s in curve_seeds),
-                         command, resume, budgets)
+                         command, resume, budgets, int(reps))
 
 
 def plan_from_args(args: Any) -> BenchmarkPlan:
     """``plan`` from the parsed ``quad-formation rl-benchmark`` options (``agents.cli.rl``)."""
     return plan(args.out, args.algos.split(","), args.seeds, args.scenarios.split(","), args.steps, args.evals,
                 args.hyperparams, args.references.split(","), args.final_seeds, args.curve_seeds,
-                args.checkpoint_evals, args.resume, getattr(args, "_command_line", None))
+                args.checkpoint_evals, args.resume, getattr(args, "_command_line", None), args.bootstrap_reps)
 
 
 # ---------------------------------------------------------------- running
@@ -379,8 +383,8 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
                                         for p, s in zip(per, plan.scenarios, strict=True)]))
         if mats:
             scores[algo] = np.stack(mats)
-    point, ci = _iqm_ci(scores, BOOTSTRAP_REPS)
-    poi = {f"{a}>{ref}": poi_interval(scores[a], scores[ref]) for a in plan.algos if a in scores
+    point, ci = _iqm_ci(scores, plan.reps)
+    poi = {f"{a}>{ref}": poi_interval(scores[a], scores[ref], plan.reps) for a in plan.algos if a in scores
            for ref in plan.references}
     ref_curve = {s: float(np.nanmean(refs[base][s]["curve"]["iae"])) for s in plan.scenarios}
     for name in [*plan.references, *plan.algos]:
@@ -419,7 +423,7 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
     table = {"reference": base, "scenarios": list(plan.scenarios), "final_seeds": list(plan.final_seeds),
              "curve_seeds": list(plan.curve_seeds), "training_seeds": list(plan.seeds), "budgets": dict(plan.budgets),
              "score": f"IAE_{base} / IAE per final-seed episode (1 = {base}, higher is better)",
-             "bootstrap_reps": BOOTSTRAP_REPS, "rows": rows,
+             "bootstrap_reps": plan.reps, "rows": rows,
              "scores": {k: v.tolist() for k, v in scores.items()}}
     table["markdown"] = markdown(table, plan.references)
     return table
@@ -512,7 +516,7 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
     fig, axes = plt.subplots(2, ns, figsize=(5.5 * ns, 7.5), squeeze=False)
     for j, scenario in enumerate(plan.scenarios):
         for algo in plan.algos:
-            band = curve_bands(plan, algo, scenario, refs)
+            band = curve_bands(plan, algo, scenario, refs, min(300, plan.reps))
             if band is None:
                 continue
             for i, x in enumerate((band["steps"], band["cpu"])):
@@ -537,7 +541,7 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
     top = max([1.5, *(float(np.max(v)) for v in score_dict.values() if v.size)])
     taus = np.linspace(0.0, top, 61)
     with _quiet_arch():
-        profiles, profile_cis = library.create_performance_profile(score_dict, taus, reps=500)
+        profiles, profile_cis = library.create_performance_profile(score_dict, taus, reps=min(500, plan.reps))
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, prof in profiles.items():
         (line,) = ax.plot(taus, prof, label=name, ls="--" if name in plan.references else "-")

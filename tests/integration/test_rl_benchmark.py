@@ -104,7 +104,7 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
     args = ["rl-benchmark", "--algos", "ppo,a2c", "--seeds", "0-1", "--steps", "400", "--evals", "2",
             "--hyperparams", "num_swarms=1", "ppo.n_steps=40", "ppo.batch_size=40", "ppo.n_epochs=1",
             "pretrain_steps=0", "--final-seeds", "0-1", "--curve-seeds", "10-11", "--checkpoint-evals", "1",
-            "--workers", "1", "--out", str(out)]
+            "--workers", "1", "--bootstrap-reps", "200", "--references", "pid,pid/paper", "--out", str(out)]
     # each run commits a checkpoint at its two curve points after step 0 (the end of training is the second):
     # the 3rd commit is the second run's first
     killed = subprocess.run([sys.executable, "-c", KILLER, "3", *args], cwd=tmp_path, capture_output=True,
@@ -131,15 +131,17 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
     assert rows["pid"]["iqm_score"] == pytest.approx(1.0)
     for algo in ("ppo", "a2c"):
         assert rows[algo]["runs"] == 2 and rows[algo]["iqm_ci"][0] <= rows[algo]["iqm_score"] <= rows[algo]["iqm_ci"][1]
-        assert 0.0 <= rows[algo]["p_improve_pid"] <= 1.0 and "p_improve_mpc" in rows[algo]
+        assert 0.0 <= rows[algo]["p_improve_pid"] <= 1.0 and "p_improve_pid/paper" in rows[algo]
         assert rows[algo]["cpu_seconds"] > 0 and rows[algo]["reached_reference"].endswith("/2")
     assert "| ppo |" in (out / "benchmark.md").read_text()
-    # a run folder is a policy spec of compare
-    cmp = subprocess.run([sys.executable, "-m", "agents", "compare", "--policies", f"pid,run:{first}",
-                          "--seeds", "0", "--duration", "2", "--out", str(tmp_path / "cmp")], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=300)
-    assert cmp.returncode == 0, cmp.stderr
-    assert f"run:{first}" in json.loads((tmp_path / "cmp" / "compare.json").read_text())["policies"]
+    # a run folder is a policy spec (compare, evaluate): its weights through RLPolicy
+    from agents.lab.evaluation import evaluate
+    from agents.presets import resolve
+
+    spec = resolve(f"run:{first}")
+    assert spec.kwargs == resolve(str(first)).kwargs and spec.kwargs["sha256"]
+    flown = evaluate(f"run:{first}", "paper", seeds=[0], overrides={"duration_s": 2.0}, record=False)
+    assert flown.summary["iae"]["mean"] > 0
 
 
 @pytest.mark.skipif(importlib.util.find_spec("rliable") is None, reason="needs rliable")
@@ -170,6 +172,7 @@ BAD = [
     (["rl-benchmark", "--seeds", "x"], "invalid seeds"),
     (["rl-benchmark", "--algos", "ppo,dqn"], "invalid choice: 'dqn'"),
     (["rl-benchmark", "--steps", "10", "--evals", "20"], "too small for 20 evaluations"),
+    (["rl-benchmark", "--bootstrap-reps", "10"], "--bootstrap-reps must be >= 100"),
     (["rl-benchmark", "--curve-seeds", "5-12"], "overlap"),
     (["rl-benchmark", "--algos", "ppo", "--hyperparams", "sac.gamma=0.9"], "not among --algos"),
     (["rl-benchmark", "--algos", "ppo", "--hyperparams", "gamma=high"], "gamma must be float"),
