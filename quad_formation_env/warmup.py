@@ -266,11 +266,17 @@ def compile_callees_in_background(specs: str, *args: str) -> bool:
     child stops at the first callee it finds cached (this process got there first) or when
     ``stop_callee_helpers`` says so. The machine code is the same either way (a cache entry holds the
     callee's optimized module, which the caller links in as it would link a fresh compile). Not started with
-    one core, with ``QUAD_FORMATION_BACKGROUND_COMPILE=0``, while another background compile runs, or when
-    every callee is cached. Once per spec list and process. True
+    one core, with ``QUAD_FORMATION_BACKGROUND_COMPILE=0``, without an idle core (1-minute load average above
+    the cores less one; ``QUAD_FORMATION_BACKGROUND_COMPILE=1`` starts it anyway: measured on the 2-core
+    machine at load 4-4.7, the main process's CPU fell from 13.4-15.1 s to 11.5-12.9 s but its wall rose from
+    26-36 s to 34-37 s), while another background compile runs, or when every callee is cached. Once per spec
+    list and process. True
     when it started one."""
     key = ":".join((specs, *args))
-    if key in _helpers or os.environ.get(BACKGROUND_ENV, "1") == "0" or _cores() < 2:
+    setting = os.environ.get(BACKGROUND_ENV, "")
+    if key in _helpers or setting == "0" or _cores() < 2:
+        return False
+    if setting != "1" and os.getloadavg()[0] > _cores() - 1:  # no idle core: a helper would only compete
         return False
     _helpers[key] = None  # type: ignore[assignment]  # looked at
     if any(p.poll() is None for p in _background.values()):
