@@ -97,6 +97,7 @@ nav:
           - grid: environment/scenarios/grid.md
   - Controllers: controllers.md
   - Evaluate and compare: evaluate.md
+  - Tuning protocol: tuning.md
   - Train RL: train-rl.md
   - Scale out: scale-out.md
   - Results: results.md
