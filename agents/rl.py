@@ -95,11 +95,22 @@ def build_policy(meta: dict[str, Any]) -> nn.Module:
     act_fn = ACTIVATIONS[net["activation"]]
     lr = lambda _: 0.0  # noqa: E731  (SB3 wants a schedule; nothing is optimized)
     common = {"net_arch": net["net_arch"], "activation_fn": act_fn, "optimizer_class": _NoOptimizer}
-    if meta["algorithm"] == "ppo":
+    algo = meta["algorithm"]
+    if algo in ("ppo", "a2c"):
         return ActorCriticPolicy(obs_space, act_space, lr, ortho_init=False, **common)
-    if meta["algorithm"] == "sac":
-        return SACPolicy(obs_space, act_space, lr, n_critics=int(net["n_critics"]) or 2, **common)
-    raise ValueError(f"unknown algorithm {meta['algorithm']!r} in RL policy metadata; valid: ppo, sac")
+    critics = {"n_critics": int(net.get("n_critics") or 2)}
+    if algo == "sac":
+        return SACPolicy(obs_space, act_space, lr, **critics, **common)
+    if algo == "td3":
+        from stable_baselines3.td3.policies import TD3Policy
+
+        return TD3Policy(obs_space, act_space, lr, **critics, **common)
+    if algo == "tqc":  # sb3-contrib (extra tqc); its weights say so
+        from sb3_contrib.tqc.policies import TQCPolicy
+
+        return TQCPolicy(obs_space, act_space, lr, n_quantiles=int(net.get("n_quantiles") or 25), **critics,
+                         **common)
+    raise ValueError(f"unknown algorithm {algo!r} in RL policy metadata; valid: ppo, a2c, sac, td3, tqc")
 
 
 def load_policy(prefix: str | Path) -> tuple[nn.Module, dict[str, Any]]:

@@ -126,7 +126,7 @@ def _run_tune(args: argparse.Namespace) -> int:
 
 COMMANDS = (
     Subcommand("tune", "tune a preset's settings with Optuna TPE on tuning seeds under the tables' rule "
-               "(least IAE, Table 2 violations under 5 %); resumable SQLite study, tuned preset file",
+               "(least IAE, Table 2 violations under 5 %%); resumable SQLite study, tuned preset file",
                _add_tune, _run_tune, output="dir", needs=(("optuna", "tune"),),
                stem=lambda args: f"tune_{args.policy.replace('/', '+')}"),
 )

@@ -14,11 +14,10 @@
 #   action_mode, reward_transform, cost_cap: the training env, as SB3 PPO's (SwarmVecEnv)
 #   reward_scale     multiplies the training reward (value targets near 1)
 # Training throughput (2-core machine, load 7-9, one thread): 7.8k agent-steps per CPU-second,
-# 1.3 x stable-baselines3 PPO's (ppo.yml) measured beside it, so an equal CPU budget is
-# benchmark_steps = 1.3 x ppo.yml's.
+# 1.26 x stable-baselines3 PPO's (ppo.yml) measured beside it: an equal CPU budget (rl_benchmark.py).
 defaults:
   n_timesteps: 2000000
-  benchmark_steps: 2500000
+  benchmark_steps: 13600000  # 1.26 x PPO's 10000 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 200000
   num_swarms: 32
   rollout_steps: 32

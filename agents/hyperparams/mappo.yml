@@ -14,11 +14,11 @@
 #   action_mode, reward_transform, cost_cap: the training env, as SB3 PPO's (SwarmVecEnv)
 #   reward_scale     multiplies the training reward (value targets near 1)
 # Training throughput (2-core machine, load 7-9, one thread): 12.6k agent-steps per CPU-second,
-# 2.0 x stable-baselines3 PPO's (ppo.yml) measured beside it, so an equal CPU budget is
-# benchmark_steps = 2.0 x ppo.yml's. The paper run of 1M agent-steps (68 CPU-s) reached IAE 1.78 (seeds 0-9).
+# 2.0 x stable-baselines3 PPO's (ppo.yml) measured beside it: an equal CPU budget (rl_benchmark.py).
+# The paper run of 1M agent-steps (68 CPU-s) reached IAE 1.78 (seeds 0-9).
 defaults:
   n_timesteps: 2000000
-  benchmark_steps: 4000000
+  benchmark_steps: 21600000  # 2.0 x PPO's 10000 agent-steps per training CPU-second x 1080 CPU-s (rl_benchmark.py)
   eval_every: 200000
   num_swarms: 32
   rollout_steps: 32

@@ -73,7 +73,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.rl import RLPolicy
+from agents.rl import RLPolicy, load_policy
 
 from .executors import MissingExtraError
 from .files import atomic_write, jsonable
@@ -612,61 +612,6 @@ def run_weights(run: str | Path) -> Path:
     return folder.path / data["weights"]
 
 
-class _NoOpt:
-    """An optimizer stand-in for inference-only networks."""
-
-    def __init__(self, params: Any, lr: float = 0.0, **_: Any) -> None:
-        del params, lr
-
-
-def build_network(meta: Mapping[str, Any]):
-    """A fresh SB3 policy network of the architecture ``meta`` (the weights format's metadata)
-    describes, for every algorithm of the SB3 rows; other algorithms go to ``agents.rl.build_policy``."""
-    from gymnasium import spaces
-
-    from agents.rl import ACTIVATIONS, FEATURE_CLIP, build_policy
-
-    algo = meta["algorithm"]
-    if algo in ("ppo", "sac"):
-        return build_policy(dict(meta))
-    feats = meta["observation"]["features"]
-    obs_space = spaces.Box(-FEATURE_CLIP, FEATURE_CLIP, (int(feats["size"]),), dtype=np.float32)
-    act_space = spaces.Box(-1.0, 1.0, (int(meta["action"]["dim"]),), dtype=np.float32)
-    net = meta["network"]
-    common = {"net_arch": net["net_arch"], "activation_fn": ACTIVATIONS[net["activation"]],
-              "optimizer_class": _NoOpt}
-    lr = lambda _: 0.0  # noqa: E731
-    if algo == "a2c":
-        from stable_baselines3.common.policies import ActorCriticPolicy
-
-        return ActorCriticPolicy(obs_space, act_space, lr, ortho_init=False, **common)
-    if algo == "td3":
-        from stable_baselines3.td3.policies import TD3Policy
-
-        return TD3Policy(obs_space, act_space, lr, n_critics=int(net.get("n_critics") or 2), **common)
-    if algo == "tqc":
-        from sb3_contrib.tqc.policies import TQCPolicy
-
-        return TQCPolicy(obs_space, act_space, lr, n_critics=int(net.get("n_critics") or 2),
-                         n_quantiles=int(net.get("n_quantiles") or 25), **common)
-    return build_policy(dict(meta))
-
-
-def load_network(prefix: str | Path):
-    """``(network, metadata)`` of a weights prefix of any SB3 row (safetensors, nothing unpickled)."""
-    from agents.weights_io import read_policy_metadata, read_policy_tensors
-
-    meta = read_policy_metadata(prefix)
-    state = read_policy_tensors(prefix, meta)
-    policy = build_network(meta)
-    try:
-        policy.load_state_dict(state, strict=True)
-    except RuntimeError as e:
-        raise ValueError(f"{prefix} does not fit the network described in its metadata: {e}") from e
-    policy.set_training_mode(False)
-    return policy, meta
-
-
 class RunPolicy(RLPolicy):
     """The trained policy of a finished run folder (``run``), as an ``agents.rl.RLPolicy`` (the
     policy spec ``run:PATH``, or the folder itself). ``sha256``, when given, must be the weights'
@@ -676,7 +621,7 @@ class RunPolicy(RLPolicy):
 
     def __init__(self, config, run: str, sha256: str | None = None, deterministic: bool = True) -> None:
         prefix = run_weights(run)
-        policy, meta = load_network(prefix)
+        policy, meta = load_policy(prefix)
         if sha256 is not None and meta.get("sha256") != sha256:
             raise ValueError(f"the weights in {run} changed since the policy spec was resolved")
         super().__init__(config, deterministic=deterministic, _loaded=(policy, meta))
@@ -690,6 +635,6 @@ class RunPolicy(RLPolicy):
 
 __all__ = ["ALGORITHMS", "Algorithm", "CURVE_COLUMNS", "CURVE_SEEDS", "Clock", "FINAL_SEEDS", "HYPERPARAMS_DIR",
            "HyperparamError", "LearningCurve", "RunConflictError", "RunFolder", "RunPolicy", "RunSpec",
-           "algorithm_names", "build_network", "check_value", "curve_row", "evaluate_policy", "get_algorithm",
-           "load_hyperparams", "load_network", "parse_overrides", "register_algorithm", "run_training", "touch_tree",
+           "algorithm_names", "check_value", "curve_row", "evaluate_policy", "get_algorithm",
+           "load_hyperparams", "parse_overrides", "register_algorithm", "run_training", "touch_tree",
            "run_weights"]

@@ -76,10 +76,12 @@ BOOTSTRAP_REPS = 2000
 """Bootstrap replications of the final-score intervals (300 per point of the curves, 500 for the profiles)."""
 CPU_BUDGET_S = 1080.0
 """Training CPU-seconds per run that the files' ``benchmark_steps`` are sized for (see the module docstring)."""
-THROUGHPUT = {"ppo": 10000.0, "a2c": 12000.0, "sac": 1600.0, "td3": 2600.0, "tqc": 650.0}
+THROUGHPUT = {"ppo": 10000.0, "a2c": 12000.0, "sac": 1600.0, "td3": 2600.0, "tqc": 650.0, "mappo": 20000.0,
+              "ippo": 12600.0}
 """Measured training agent-steps per CPU-second on the 2-core development machine (two runs at a time
 beside other jobs, load 4-9; the paper scenario, the files' hyperparameters; PPO 8.3k-13.5k, A2C 14k,
-SAC 1.75k, TD3 2.7k, TQC 0.7k, the off-policy ones including their ``learning_starts``):
+SAC 1.75k, TD3 2.7k, TQC 0.7k, the off-policy ones including their ``learning_starts``; MAPPO and IPPO
+from their rates measured beside SB3 PPO, 2.0x and 1.26x PPO's):
 ``benchmark_steps`` = ``CPU_BUDGET_S`` x this, rounded. On an idle machine a CPU-second goes further
 (the shipped PPO: 27.6k agent-steps/s), so a run then spends less than its budget, in proportion for
 every algorithm. Re-measure with ``quad-formation train-rl --algo NAME --steps N --eval-every 0``
