@@ -64,10 +64,6 @@ plugins:
             docstring_style: google
             docstring_options:
               ignore_init_summary: true
-              # agents/pid.py and agents/de.py document two parameters per Args entry; set these back to
-              # true (griffe's default) once they name one parameter per entry
-              warn_unknown_params: false
-              warn_missing_types: false
             show_source: false
             show_root_heading: true
             show_root_full_path: true

@@ -1,4 +1,4 @@
-"""Batched adaptive differential evolution (paper section 5, Table 3; DESIGN section 7).
+"""Batched adaptive differential evolution (paper section 5, Table 3; see the Design notes, docs/design.md).
 
 ``minimize`` minimizes ``n_problems`` independent box-constrained problems in one
 call. Every array carries the problem index first: population ``(n_problems, NP, D)``,
@@ -431,7 +431,8 @@ def minimize(
             whole loop below in compiled code (``trials_nb``, its own cost, ``select_nb``, until
             ``select_nb`` says converged), which must return exactly what the loop returns
             (``agents.mpc.cost.SubsystemCost`` does for the nominal model).
-        low, high: box bounds, ``(D,)`` (shared) or ``(n_problems, D)``; finite, ``low < high``.
+        low (array_like): lower box bounds, ``(D,)`` (shared) or ``(n_problems, D)``; finite, ``low < high``.
+        high (array_like): upper box bounds, ``(D,)`` (shared) or ``(n_problems, D)``; finite, ``low < high``.
         rng: the only source of randomness (``n_problems`` uint64 draws per call).
         config: algorithm settings, see :class:`DEConfig`.
         init: optional ``(n_problems, k, D)`` seeds, ``k <= NP`` (warm start, eq. 35); they

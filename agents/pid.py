@@ -46,33 +46,14 @@ frequency 4 rad/s (re-deriving deadbeat gains there would saturate the torques).
   Table 2: position ``kp = 0.6, kd = 1.6, ki = (0.1, 0.1, 0.2)``, tilt cap 0.4 rad; attitude
   poles at 0.3 with the rate setpoint clamped to 0.7 rad/s.
 
-How they were chosen. (1) The attitude loop runs at 4 Hz with torques held 0.25 s, i.e. a
-sampled double integrator ``angle'' = alpha``: ``AttitudePIDGains.from_pole`` places both
+The attitude gains of ``"tuned"`` are deadbeat for the 4 Hz loop, a sampled double integrator
+``angle'' = alpha`` with torques held over the period: ``AttitudePIDGains.from_pole`` places both
 closed-loop poles at ``z = p`` with ``kp = (1 - p)^2 / T^2``, ``kd = (1 - p)(3 + p) / (2 T)``
-(``p = 0`` is deadbeat: 16 and 6 at 4 Hz; its gain margin is 4/3, so it tolerates a plant
-inertia up to 25 % below nominal). (2) Grid search on a private copy of the env loop, then
-checked on the env itself: paper scenario (5 quads, disturbances and plant effects on),
-25-50 s episodes, seeds 100-104 (not the evaluation seeds 0-9), minimizing the mean IAE
-(eq. 48) with no crash or collision. Grid: roll/pitch pole {0, 0.07, 0.15, 0.3}, yaw pole
-{0.3, 0.5}, position ``kp`` {0.7, 1, 1.2, 1.5, 1.8, 2}, ``kd`` {1.5, 2, 2.5, 3, 3.5}, ``ki``
-{0, 0.2, 0.5}, tilt cap {0.6, 0.8, 1.0}, attitude ``ki`` {0, 1}, rate clamp {none, 1, 0.7}.
-Deadbeat attitude was best by far (pole 0.07 already costs ~18 % IAE, a 1 rad/s rate clamp ~85 %);
-attitude ``ki`` and yaw-from-measurement made no measurable difference, so they are off.
-``kd = 3.0`` gave 4 % lower IAE than 2.5 but 40 % more rate-constraint violations, so 2.5 was
-kept. (3) The sets of the fast inner loops (issue 11) were chosen by one rule applied to every
-controller of the comparison tables: the least mean IAE on seeds 100-102 whose Table 2 rate
-violations stay under 5 % of the rate samples. ``"tuned_translational"`` over the stiffer built-in
-loop (``AttitudeGains`` defaults, 10 rad/s): grid ``kp`` {1, 1.2, 1.5, 2} x ``kd`` {2, 2.5, 3, 3.5}:
-IAE 1.55 with 102 of 3000 rate samples violated (``kd = 3.5``: 1.61, 190). ``"fast"``: attitude pole
-{0.4, 0.5, 0.6} x (``kp``, ``kd``) {(1.5, 2.5), (1.5, 3), (2, 3)}: IAE 1.66 (114 violations); pole 0.5
-with ``kp = 2, kd = 3`` reached 1.44 but with 173. The rate-limited variant: 2.01 (92) at the same
-gains; the clamp barely reduces violations at 20 Hz (they come from the noise kicks), it costs IAE.
-
-Measured on the paper scenario, seeds 0-9 (``quad-formation evaluate --policy pid --seeds 0-9``):
-``"tuned"``: IAE 2.145 +- 0.27, formation RMSE 1.49 +- 0.10 m, path RMSE 1.41 +- 0.11 m, minimum
-distance 4.40 +- 0.27 m, no crash, collision or communication loss; the Euler rates exceed
-Table 2's 1 rad/s in ~15 % of the rate samples (the white noise alone kicks them by 0.3 rad/s
-per period). The other sets: see ``docs/results.md`` (``quad-formation compare``).
+(``p = 0``: 16 and 6 at 4 Hz; gain margin 4/3, so it tolerates a plant inertia up to 25 % below
+nominal). The other gains come from grid searches on the tuning seeds (never the evaluation seeds
+0-9); how each set was chosen, with its figures, is in the Design notes (docs/design.md), and
+``quad-formation tune`` (docs/tuning.md) repeats such a search. The sets' scores on the evaluation
+seeds: see the Results page (``docs/results.md``, ``quad-formation compare``).
 
 The paper's ``k_p = 106.3, k_I = 530.9, k_D = 414.5`` do not fly this model at 4 Hz in any
 unit reading tried (acceleration units; force units divided by the mass or by ``m g``; as
@@ -336,7 +317,8 @@ class CascadedPID(PolicyBase):
         config: the env's ``public_config`` (built for ``env_overrides(hierarchy=...)``).
         hierarchy: a ``HIERARCHIES`` name (default ``"builtin"``).
         gains: a ``GAIN_SETS`` name (default: the hierarchy's).
-        position_gains, attitude_gains: replace the set's.
+        position_gains: ``PositionGains`` that replace the set's position-loop gains.
+        attitude_gains: ``AttitudePIDGains`` that replace the set's attitude-loop gains.
         **settings: single gains over those (``PID_SETTINGS``: ``position.kp``, ``attitude.kd``, ...;
             ``quad-formation tune`` writes its results so).
 

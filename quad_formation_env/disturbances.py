@@ -1,9 +1,9 @@
 """Seeded disturbances as common random numbers: white noise on the velocities and the wind gust.
 
-White noise (section 7.2, DESIGN section 4): over one reference period ``T`` each
-velocity component gets a zero-mean Gaussian increment of std ``sigma``; a physics
-substep of length ``h`` gets std ``sigma * sqrt(h / T)``, so statistics do not depend
-on the physics rate. Independent per agent.
+White noise (the paper's section 7.2; see Physics and disturbances,
+docs/environment/physics.md): over one reference period ``T`` each velocity component gets a
+zero-mean Gaussian increment of std ``sigma``; a physics substep of length ``h`` gets std ``sigma * sqrt(h / T)``,
+so statistics do not depend on the physics rate. Independent per agent.
 
 Wind: the ``PlantEffects`` steady mean plus an Ornstein-Uhlenbeck gust of stationary
 std ``gust_std_mps`` and correlation time ``gust_tau_s``, shared by the swarm (one air

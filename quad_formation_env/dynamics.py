@@ -1,6 +1,6 @@
 """THE physics: quadrotor equations of motion, RK4, zero-order-hold rollouts.
 
-This is the only place the equations of motion live (DESIGN section 4). The env,
+This is the only place the equations of motion live (see the Design notes, docs/design.md). The env,
 the vector env, the nominal MPC predictor and the data generator call it; they
 differ only in the parameters they pass (``params.pack(params, effects)``) and
 in the number of leading batch dimensions.

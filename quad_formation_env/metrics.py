@@ -1,4 +1,4 @@
-"""Episode records and the evaluation metrics (DESIGN section 8, paper eq. 48).
+"""Episode records and the evaluation metrics (paper eq. 48; see Evaluate and compare, docs/evaluate.md).
 
 ``EpisodeRecord`` holds the arrays of one episode; ``EpisodeRecorder`` fills one
 from a ``QuadFormationParallelEnv``; ``compute_metrics`` turns it into figures.
@@ -60,13 +60,14 @@ class EpisodeRecord:
     Attributes:
         times_s: (T+1,) sample times [s] (index 0 = after reset).
         states: (T+1, N, 12) true states [m, m/s, rad, rad/s].
-        actions: (T, N, 4) applied inputs [U1..U4] [N, N m].
+        actions: (T, N, 4) applied inputs ``[U1, U2, U3, U4]`` (``U1`` in N, the torques in N m).
         ref_positions: (T+1, N, 3) per-agent position references r_i (Remark 1) [m].
         path_positions: (T+1, N, 3) desired path p_traj(t) + offset_i [m].
         attitude_refs: (T+1, N, 3) attitude references (phi_r, theta_r, psi_r) [rad].
         rewards: (T, N) per-agent rewards.
         crashed: (N,) bool.
-        d_safe_m, d_com_m: anti-collision and communication distances [m].
+        d_safe_m: anti-collision distance D_safe [m].
+        d_com_m: communication distance D_com [m].
         adjacency: (N, N) bool communication graph.
         limits: Table 2 limits.
         control_hz: control rate of the record [Hz].

@@ -218,7 +218,7 @@ def agent_terms_nb(s, ref_pos, ref_vel, att_ref, action, prev_action, inv_half_r
 @inner
 def reward_terms_nb(states, alive, reasons, ref_pos, ref_vel, att_ref, actions, prev_actions, inv_half_range,
                     adjacency, settings, weights, terms, counts):
-    """Weighted reward terms of one swarm (DESIGN section 6).
+    """Weighted reward terms of one swarm.
 
     states (N, 12); alive (N,) bool (live at the start of the step); reasons (N,)
     crash codes of this step; ref_pos, ref_vel, att_ref (N, 3); actions,

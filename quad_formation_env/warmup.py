@@ -267,11 +267,9 @@ def compile_callees_in_background(specs: str, *args: str) -> bool:
     ``stop_callee_helpers`` says so. The machine code is the same either way (a cache entry holds the
     callee's optimized module, which the caller links in as it would link a fresh compile). Not started with
     one core, with ``QUAD_FORMATION_BACKGROUND_COMPILE=0``, without an idle core (1-minute load average above
-    the cores less one; ``QUAD_FORMATION_BACKGROUND_COMPILE=1`` starts it anyway: measured on the 2-core
-    machine at load 4-4.7, the main process's CPU fell from 13.4-15.1 s to 11.5-12.9 s but its wall rose from
-    26-36 s to 34-37 s), while another background compile runs, or when every callee is cached. Once per spec
-    list and process. True
-    when it started one."""
+    the cores less one; ``QUAD_FORMATION_BACKGROUND_COMPILE=1`` starts it anyway: on a loaded machine it saves
+    CPU time but costs wall time, see the Design notes, docs/design.md), while another background compile
+    runs, or when every callee is cached. Once per spec list and process. True when it started one."""
     key = ":".join((specs, *args))
     setting = os.environ.get(BACKGROUND_ENV, "")
     if key in _helpers or setting == "0" or _cores() < 2:

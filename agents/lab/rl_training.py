@@ -24,14 +24,10 @@ points and at the end of training (SB3 model zip with the optimizer state, the r
 the off-policy rows, the ``VecNormalize`` statistics; removed when the run has finished),
 weights snapshots in ``checkpoints/`` every ``snapshot_every`` agent-steps.
 
-Why this recipe (PPO): with the env's raw reward (unbounded squared errors) and a random start,
-PPO did not improve in 0.4M steps (quads that sag away get costs of 10^3-10^4 per step); the
-bounded reward made it learn, and the warm start (behaviour cloning of a PD law,
-``pretrain_actor``) saves the first ~1M steps. The shipped policy (``agents/weights/ppo_paper.json``
-has the command and metrics; 6M agent-steps, 217 s of ``learn()`` on one core; ``ppo.yml``'s
-``paper`` block) reached IAE 1.26 on the paper scenario, seeds 0-9, against 1.51 of the PID over
-the same built-in attitude loop (preset ``pid``), with 72 Table 2 violations per episode against
-the PID's 110.
+The recipe (PPO): the bounded reward makes PPO learn, and the warm start (behaviour cloning of a PD
+law, ``pretrain_actor``) saves the first ~1M steps (the evidence: Design notes, docs/design.md). The
+shipped policy ``agents/weights/ppo_paper.json`` holds its command and metrics (6M agent-steps,
+``ppo.yml``'s ``paper`` block); its scores: the Results page (docs/results.md).
 """
 
 from __future__ import annotations

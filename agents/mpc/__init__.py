@@ -24,7 +24,7 @@ The multi-rate hierarchy (``agents.mpc.settings``: ``MPCConfig.inner_loop``, ``H
      tilt planned for the translational period it falls in (``u(k)`` up to ``t_{k+1}``, then
      ``u(k+1)``): under the default "delay" tilt-lag model the translational MPC expects the tilt
      ``u(k)`` to be reached at ``k+1``. Hierarchy "paper" is the paper's literal scheme: both MPCs
-     at 4 Hz with Table 3's budget and horizons (the first release).
+     at 4 Hz with Table 3's budget and horizons.
 
 The per-subsystem solver (DE call, warm start eq. 35, feedback compensation eq. 10) is
 ``agents.mpc.solver.SubsystemMPC``; the cost and its compiled kernels are ``agents.mpc.cost``
@@ -55,11 +55,11 @@ Deviations from Table 3 / the paper's literal scheme (``MPCConfig`` settings; th
 ``tilt_lag="none", q_velocity=q_rate=(0, 0, 0), terminal_scale=0,
 translational.du_scale=rotational.du_scale=(1, 1, 1)``):
 
-- *Multi-rate hierarchy* (default "builtin", or "fast"): the paper runs both loops at 4 Hz;
-  measured (control review): the 4 Hz rotational DE-MPC realizes ~40 % of a commanded tilt change
-  per period and alone puts the MPC behind a PID. The translational MPC keeps f_s, H_p and H_u.
-- *Rate limits* (``rate_limits="angles"``): eqs. (12b)/(15) constrain the angles only; the first
-  release also penalized Table 2's rates (``"table2"``, kept as an option and in "paper").
+- *Multi-rate hierarchy* (default "builtin", or "fast"): the paper runs both loops at 4 Hz; a 4 Hz
+  rotational DE-MPC realizes too little of a commanded tilt change per period, which alone puts the
+  MPC behind a PID (Design notes, docs/design.md). The translational MPC keeps f_s, H_p and H_u.
+- *Rate limits* (``rate_limits="angles"``): eqs. (12b)/(15) constrain the angles only;
+  ``"table2"`` also penalizes Table 2's rates (an option, and the "paper" hierarchy's).
 - *Terminal cost* (``terminal_scale = 0.3``): LQR cost-to-go of the final translational error,
   eq. (33e) relaxed (``settings.lqr_terminal``): without it the cost is knife-edge in
   ``q_velocity`` and ``rho``.

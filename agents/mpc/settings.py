@@ -10,12 +10,11 @@ paper's f_s = 4 Hz (``translational.hz``) with H_p = 3, H_u = 2 (eqs. 11, 13, 16
   DE budget, warm start and compiled cost; the env runs at that rate, the translational MPC
   every ``rotational.hz / translational.hz`` steps;
 - ``"paper"``: the paper's literal hierarchy, both MPCs at 4 Hz with Table 3's budget and horizons,
-  exactly the first release's MPC (its "delay" tilt model, R = I, Table 2 rate penalties, no
-  terminal cost).
+  the "delay" tilt model, R = I, Table 2 rate penalties and no terminal cost.
 
 Rate limits (``rate_limits``): eqs. (12b)/(15) constrain the rotational *outputs* (angles) only
 (``"angles"``); ``"table2"`` also penalizes predicted Euler rates outside Table 2 (1 rad/s) with
-the S-penalty, as the first release did. Only a rotational MPC has them (the built-in loop has none).
+the S-penalty. Only a rotational MPC has them (the built-in loop has none).
 
 Setting names (``MPC_SETTINGS``, what ``HierarchicalMPC(config, **overrides)`` and ``--policy-arg`` take):
 the shared ``MPCConfig`` fields (``rho``, ``inner_loop``, ...; ``translational`` and ``rotational`` take a
@@ -138,8 +137,7 @@ class MPCConfig:
     translational: SubsystemSettings = field(default_factory=lambda: SubsystemSettings(r=(1.0, 3.0, 3.0)))
     """The translational MPC: 4 Hz, H_p 3, H_u 2, NP 50, NC 50, Q^zeta = I, E = I. Deviation: R^zeta =
     diag(1, 3, 3), tilt moves weigh 3, which halves the rate peaks the inner loop makes of tilt steps
-    (built-in loop, seeds 100-102: Table 2 rate violations 11 % -> 3 % of the rate samples at equal IAE;
-    weight 10: 0.8 %, IAE +20 %)."""
+    at equal IAE (the measurement: Design notes, docs/design.md)."""
     rotational: SubsystemSettings = field(default_factory=lambda: SubsystemSettings(
         hz=20.0, horizon=5, control_horizon=2, pop_size=20, generations=15))
     """The rotational DE-MPC (``inner_loop="mpc"``): 20 Hz, H_p 5, H_u 2 in rotational periods, NP 20,
@@ -164,11 +162,10 @@ class MPCConfig:
     k + j is reached at k + j + 1, and period j sees ``(1 - c1) t_start + c1 u(k+j)``. "delay"
     (c1 = 0): the tilt at its start (period 0 the measured one; the paper hierarchy's, whose 4 Hz
     rotational MPC needs the period); "trapezoid" (1/2): the mean of the tilts at its start and end
-    (the fast hierarchy's: its 20 Hz rotational MPC ramps the tilt over the period; seeds 100-109,
-    c1 0.3 / 0.4 / 0.5 / 0.6 / 0.75: IAE 1.157 / 1.133 / 1.127 / 1.139 / 1.202); "step_response"
+    (the fast hierarchy's: its 20 Hz rotational MPC ramps the tilt over the period); "step_response"
     (built-in loop only): c1 is the period mean of that loop's linear step response
-    (:func:`tilt_lag_weight`, 0.36 at the default gains and 4 Hz; seeds 100-109 against
-    "trapezoid": MPC IAE 1.107 -> 1.068, RNN-DE-MPC 1.179 -> 1.075, equal violations);
+    (:func:`tilt_lag_weight`, 0.36 at the default gains and 4 Hz; how each mode compares: Design
+    notes, docs/design.md);
     "none" (c1 = 1): the paper's literal model (the tilt acts at once), with which the
     translational loop oscillates (IAE x4 over the built-in loop). None (default): "step_response"
     over the built-in loop, "trapezoid" over a rotational MPC (:attr:`tilt_lag_mode`)."""
@@ -314,8 +311,7 @@ def tilt_lag_weight(config: PublicConfig, mpc: MPCConfig, dt_s: float) -> float:
     ``kp (r - phi) - kd phi'`` held over each physics step, as the env applies it; linear, i.e.
     below the torque limits), averaged over the two axes: 0.36 at the default gains and 4 Hz.
     With a period start not at rest, or torques at their limits (tilt errors above ~0.12 rad), the
-    true mean differs; measured, seeds 100-109: c1 0.2 / 0.3 / 0.35 / 0.4 / 0.5 gave MPC IAE
-    1.095 / 1.071 / 1.067 / 1.073 / 1.107, and this function's 0.361 1.068.
+    true mean differs (how little that costs: Design notes, docs/design.md).
     """
     if mpc.tilt_lag_weight is not None:
         return float(mpc.tilt_lag_weight)
@@ -348,9 +344,7 @@ def lqr_terminal(config: PublicConfig, mpc: MPCConfig, du_scale: np.ndarray, dt_
     weights ``Q = diag(q, q_velocity)`` and the move penalty ``rho r (a(k) - a(k-1))^2`` in
     acceleration units (``u_x, u_y``: ``g du_scale``; ``U1``: ``du_scale / m``). The kernel takes the
     ``[e, e_v]`` block of that cost-to-go (the pending acceleration at its reference), times
-    ``mpc.terminal_scale``. Against an LQR of the plain double integrator with the move weight on the
-    acceleration itself (the first version), seeds 100-104: the least robust corner of the weight
-    sweep (q_velocity 0, rho 0.1) 2.36 -> 2.00 IAE, the default 1.084 -> 1.081.
+    ``mpc.terminal_scale``.
     """
     from scipy.linalg import solve_discrete_are
 
@@ -385,11 +379,9 @@ HIERARCHIES: dict[str, dict[str, Any]] = {
 }
 """Named hierarchies (module docstring): settings (``MPC_SETTINGS`` names) over the defaults.
 
-"fast": the rotational horizon and attitude weight were tuned on seeds 100-109 (``mpc_fast``
-against ``pid_fast``, mean IAE / Table 2 violations per episode of 3000 rate samples): H_p 5 and
-Q^eta = I 1.199 / 100; H_p 3: 1.198 / 103 (15 % less CPU); H_p 4: 1.161 / 110; H_p 3 with
-Q^eta = 1.25 I: 1.124 / 130, 1.35 I: 1.107 / 141, 1.5 I: 1.085 / 155 (over 5 %). Chosen: H_p 3,
-1.25 I, the least IAE with a margin under the 5 % violation bound the PID sets were held to.
+"fast": the 20 Hz rotational MPC with H_p 3 and Q^eta = 1.25 I, the least mean IAE on the tuning
+seeds with a margin under the 5 % Table 2 violation bound the PID sets are held to (the grid:
+Design notes, docs/design.md).
 
 "paper": both MPCs at 4 Hz with the translational MPC's Table 3 budget and horizons (NP = NC = 50,
 H_p = 3, H_u = 2) for the rotational one too."""

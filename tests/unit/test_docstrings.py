@@ -19,45 +19,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 SCANNED = ("quad_formation_env", "agents", "scripts")
 
-# Files whose docstrings other work still cleans: a finding there is an expected failure (xfail),
-# not an error. Empty this list once those files are clean; a clean file here passes as usual.
-PENDING: list[str] = [
-    "quad_formation_env/dynamics.py",
-    "quad_formation_env/step_kernels.py",
-    "quad_formation_env/core.py",
-    "quad_formation_env/disturbances.py",
-    "quad_formation_env/rewards.py",
-    "quad_formation_env/metrics.py",
-    "quad_formation_env/warmup.py",
-    "quad_formation_env/vector_env.py",
-    "agents/kernels.py",
-    "agents/de.py",
-    "agents/mpc/__init__.py",
-    "agents/mpc/cost.py",
-    "agents/mpc/policy.py",
-    "agents/mpc/settings.py",
-    "agents/mpc/solver.py",
-    "agents/mpc/reference.py",
-    "agents/search.py",
-    "agents/presets.py",
-    "agents/pid.py",
-    "agents/rl.py",
-    "agents/lab/rl_training.py",
-    "agents/lab/sb3_adapter.py",
-    "agents/lab/tuning.py",
-    "agents/lab/rl_algorithms.py",
-    "agents/lab/rl_benchmark.py",
-    "agents/lab/marl_training.py",
-    "agents/cli/rl.py",
-    "agents/cli/tune.py",
-    "agents/cli/__init__.py",
-    "scripts/bench_mpc.py",
-]
-
 FORBIDDEN = {
     "a design file's section": re.compile(r"\bDESIGN\s+section", re.I),
-    "an issue number": re.compile(r"\bissues?[ -]#?[0-9]", re.I),
-    "history ('first release')": re.compile(r"\bfirst release", re.I),
+    "an issue number": re.compile(r"\bissues?[\s-]+#?[0-9]", re.I),
+    "history ('first release')": re.compile(r"\bfirst\s+release", re.I),
 }
 DOTTED = re.compile(r"(?<![\w./])((?:agents|quad_formation_env)(?:\.[A-Za-z_]\w*)+)")
 
@@ -131,15 +96,7 @@ FILES = _files()
 @pytest.mark.parametrize("path", FILES, ids=[p.relative_to(ROOT).as_posix() for p in FILES])
 def test_docstrings_are_clean(path):
     findings = _findings(path)
-    if findings and path.relative_to(ROOT).as_posix() in PENDING:
-        pytest.xfail("pending clean-up:\n" + "\n".join(findings))
     assert not findings, "\n".join(findings)
-
-
-def test_pending_files_exist_or_are_planned():
-    """The allow-list names files of this repository (or ones being written): no typos."""
-    for rel in PENDING:
-        assert rel.endswith(".py") and rel.split("/")[0] in SCANNED, rel
 
 
 def test_the_checks_catch_what_they_should():
@@ -149,5 +106,7 @@ def test_the_checks_catch_what_they_should():
     assert not _resolves("quad_formation_env.no_such_thing")
     text = "See DESIGN section 4 and issue 12; the first release's RNN."
     assert all(p.search(text) for p in FORBIDDEN.values())
+    wrapped = "See DESIGN\n    section 4 and issue\n    12; the first\n    release's RNN."
+    assert all(p.search(wrapped) for p in FORBIDDEN.values())
     assert DOTTED.findall("(``agents.mpc.settings``), see quad_formation_env.params.") == [
         "agents.mpc.settings", "quad_formation_env.params"]
