@@ -38,6 +38,7 @@ from quad_formation_env.state import ATTITUDE, RATES, VELOCITY, wrap_angle
 
 from .base import PolicyBase
 from .dense import Actor
+from .search import Param, space_dict
 from .weights_io import RL_FORMAT, read_policy_metadata, read_policy_tensors
 
 WEIGHTS_DIR = Path(__file__).parent / "weights"
@@ -295,6 +296,19 @@ class RLPolicy(PolicyBase):
     """
 
     name = "ppo"
+    tuning_algorithm = "ppo"
+    """The ``train-rl`` algorithm whose hyperparameters ``search_space`` names: a tuning trial trains a policy."""
+    tuning_steps = 500_000
+    """RL agent-steps of one tuning trial's training (the reduced budget; ``quad-formation tune --train-steps``)."""
+
+    @classmethod
+    def search_space(cls, weights: str | Path | None = None, **kwargs: Any) -> dict[str, Param]:
+        """PPO's main hyperparameters (keys of ``agents/hyperparams/ppo.yml``), each trial training a policy
+        with them on the reduced budget ``tuning_steps``; the tuning layer fills in the file's values as the
+        ``shipped`` point. ``weights`` is not tuned (a trial's training makes its own)."""
+        return space_dict([Param("learning_rate", 5e-5, 2e-3, log=True), Param("gamma", 0.9, 0.995),
+                           Param("gae_lambda", 0.8, 0.99), Param("clip_range", 0.1, 0.35),
+                           Param("ent_coef", 0.0, 0.01), Param("log_std_init", -2.5, 0.0)])
 
     def __init__(self, config: PublicConfig, weights: str | Path | None = None, deterministic: bool = True,
                  *, _loaded: tuple[nn.Module, dict[str, Any]] | None = None) -> None:

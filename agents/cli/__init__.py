@@ -48,7 +48,8 @@ def build_parser(commands: Sequence[Subcommand] | None = None) -> argparse.Argum
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=OneLineParser)
     for cmd in COMMANDS if commands is None else commands:
-        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help[:1].upper() + cmd.help[1:] + ".")
+        description = (cmd.help[:1].upper() + cmd.help[1:] + ".").replace("%%", "%")  # help is %-formatted
+        p = sub.add_parser(cmd.name, help=cmd.help, description=description)
         cmd.add_arguments(p)
         p.set_defaults(_cmd=cmd, _parser=p)
     return parser

@@ -63,6 +63,9 @@ def _add_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/tune"), metavar="DIR",
                    help="output folder: tuned preset, trials CSV, study JSON, history PNG, finished episodes "
                         "(default: results/tune)")
+    p.add_argument("--train-steps", type=positive_int, default=None, metavar="N",
+                   help="a trained family (ppo): RL agent-steps each trial trains before it flies the seeds "
+                        "(default: the family's reduced budget, 500000 for ppo)")
     p.add_argument("--no-plots", action="store_true", help="skip the optimization history figure")
     add_executor_options(p)
     add_progress_option(p)
@@ -74,16 +77,20 @@ def _setup(args: argparse.Namespace):
 
     overrides = scenario_overrides(args)
     try:
-        space = tuning.build_space(args.policy, args.param, args.space)
-        _, preset_kwargs = tuning.preset_space(args.policy)
+        space = tuning.build_space(args.policy, args.param, args.space, args.scenario)
+        _, preset_kwargs = tuning.preset_space(args.policy, args.scenario)
+        algorithm, train_steps = tuning.training_of(args.policy)
     except tuning.TuningError as e:
         raise UsageError(str(e)) from None
+    if args.train_steps is not None and algorithm is None:
+        raise UsageError(f"--train-steps: {args.policy!r} trains nothing per trial (only a trained family, e.g. ppo)")
     stem = run_stem(args.policy, args.scenario)
     storage = args.storage or args.out / f"{stem}_study.db"
     if args.storage is not None:
         check_output(storage, "file", (".db", ".sqlite", ".sqlite3"), option="--storage")
     setup = tuning.TuneSetup(args.policy, args.scenario, overrides, list(args.seeds), space, args.trials, storage,
-                             args.study_name or stem, args.out, args.sampler_seed, preset_kwargs)
+                             args.study_name or stem, args.out, args.sampler_seed, preset_kwargs, algorithm,
+                             args.train_steps or train_steps)
     try:
         tuning.check_setup(setup)
         done = tuning.check_storage(setup, args.resume, args.study_name is not None)
@@ -100,6 +107,9 @@ def _run_tune(args: argparse.Namespace) -> int:
     print(f"tuning {args.policy} on {args.scenario!r}: {len(setup.space)} parameters ({', '.join(setup.space)}), "
           f"{args.trials} trials x {len(setup.seeds)} seeds; study {setup.study_name!r} in {setup.storage}"
           + (f" ({done} complete)" if done else ""), flush=True)
+    if setup.algorithm is not None:
+        print(f"each trial trains {setup.algorithm} for {setup.train_steps} agent-steps first (in this process)",
+              flush=True)
     if done < args.trials:
         if not args.ray_address:
             prepare_kernels([args.policy], args.workers)

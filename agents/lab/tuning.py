@@ -18,6 +18,12 @@ by ``--param NAME=LOW:HIGH[:log]`` or replaced by a ``--space`` JSON file; every
 against the family before any episode. Trial 0 is the preset itself (its ``shipped`` values, when all are
 inside the ranges), so the study's best is never worse than the shipped setting on the tuning seeds.
 
+**Trained families** (``RLPolicy``: a ``tuning_algorithm``): the space names the algorithm's
+hyperparameters (the ``train-rl`` file's keys, its values as the shipped point), and each trial first trains
+a policy with them for ``train_steps`` RL agent-steps (a reduced budget, ``<out>/runs/<stem>-<key>``, reused
+when finished), then flies the tuning seeds with it; the tuned preset names the best trial's weights and
+keeps its hyperparameters, to be trained on the full budget by ``train-rl --hyperparams``.
+
 **Resume.** Every finished trial is in the SQLite storage, every finished episode in ``<out>/episodes``
 (``episodes.EpisodeStore``). Running the command again continues the study until ``trials`` trials are
 complete; a trial that was interrupted (or whose process was killed: a trial still marked running) is
@@ -36,6 +42,7 @@ installed, else PED-ANOVA, named in the record) and ``<stem>_history.png``.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -84,6 +91,10 @@ class TuneSetup:
     out: Path
     seed: int = 0
     preset_kwargs: dict[str, Any] = field(default_factory=dict)
+    algorithm: str | None = None
+    """Trained family: the ``train-rl`` algorithm a trial trains first (None: the family flies as it is)."""
+    train_steps: int = 0
+    """Trained family: RL agent-steps of one trial's training."""
 
     @property
     def stem(self) -> str:
@@ -91,9 +102,11 @@ class TuneSetup:
 
     def fingerprint(self) -> dict[str, Any]:
         """What identifies the study in its storage (the trial budget and the output folder are not part of it)."""
+        training = {"training": {"algorithm": self.algorithm, "steps": self.train_steps}} if self.algorithm else {}
         return jsonable({"format": STUDY_FORMAT, "policy": self.policy, "preset_kwargs": self.preset_kwargs,
                          "scenario": self.scenario, "overrides": self.overrides, "seeds": self.seeds,
-                         "space": [p.to_dict() for p in self.space.values()], "sampler_seed": self.seed})
+                         "space": [p.to_dict() for p in self.space.values()], "sampler_seed": self.seed,
+                         **training})
 
     def task(self, kwargs: Mapping[str, Any], seed: int) -> EpisodeTask:
         return EpisodeTask(self.policy, self.scenario, seed, dict(self.overrides), dict(kwargs), record=False)
@@ -131,8 +144,9 @@ def load_space(path: Path) -> list[Param]:
         raise TuningError(f"--space {path}: {e}") from None
 
 
-def preset_space(policy: str) -> tuple[dict[str, Param], dict[str, Any]]:
-    """The search space a preset's family declares for it, and the preset's keywords."""
+def preset_space(policy: str, scenario: str = "paper") -> tuple[dict[str, Param], dict[str, Any]]:
+    """The search space a preset's family declares for it, and the preset's keywords (a trained family's
+    parameters get the algorithm's hyperparameters on ``scenario`` as their shipped values)."""
     if policy not in PRESETS:
         try:
             resolve(policy)
@@ -144,7 +158,32 @@ def preset_space(policy: str) -> tuple[dict[str, Param], dict[str, Any]]:
     declare = getattr(factory, "search_space", None)
     if declare is None or spec.harness_only:
         raise TuningError(f"preset {policy!r} declares no search space; tunable: {', '.join(_tunable())}")
-    return dict(declare(**spec.kwargs)), dict(spec.kwargs)
+    space = dict(declare(**spec.kwargs))
+    algorithm = getattr(factory, "tuning_algorithm", None)
+    if algorithm is not None:
+        hp = _hyperparams(algorithm, scenario, {})
+        space = {k: dataclasses.replace(p, shipped=float(hp[p.name])).with_range(p.low, p.high)  # in range only
+                 if p.name in hp else p for k, p in space.items()}
+    return space, dict(spec.kwargs)
+
+
+def training_of(policy: str) -> tuple[str | None, int]:
+    """``(algorithm, default trial steps)`` of a trained family's preset, ``(None, 0)`` for the others."""
+    factory = resolve(policy).factory()
+    algorithm = getattr(factory, "tuning_algorithm", None)
+    return algorithm, int(getattr(factory, "tuning_steps", 0)) if algorithm else 0
+
+
+def _hyperparams(algorithm: str, scenario: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    from .rl_algorithms import HyperparamError, load_hyperparams
+
+    try:
+        return load_hyperparams(algorithm, scenario, dict(values))
+    except HyperparamError as e:
+        what = str(e).removeprefix("--hyperparams: ")
+        raise TuningError(f"search space of {algorithm}'s hyperparameters: {what} (an int one needs a --space file "
+                          "with \"type\": \"int\")" if "must be int" in what else
+                          f"search space of {algorithm}'s hyperparameters: {what}") from None
 
 
 def _tunable() -> list[str]:
@@ -160,9 +199,10 @@ def _tunable() -> list[str]:
     return out
 
 
-def build_space(policy: str, params: Sequence[str] = (), space_file: Path | None = None) -> dict[str, Param]:
+def build_space(policy: str, params: Sequence[str] = (), space_file: Path | None = None,
+                scenario: str = "paper") -> dict[str, Param]:
     """The preset's space, replaced by ``space_file`` and re-ranged / extended by ``--param`` texts."""
-    space, _ = preset_space(policy)
+    space, _ = preset_space(policy, scenario)
     if space_file is not None:
         try:
             space = space_dict(load_space(space_file))
@@ -193,8 +233,14 @@ def check_setup(setup: TuneSetup) -> None:
     corners = [{k: p.low for k, p in setup.space.items()}, {k: p.high for k, p in setup.space.items()}]
     shipped = shipped_values(setup.space)
     corners += [shipped] if shipped else []
+    if setup.algorithm is not None and setup.train_steps < 1:
+        raise TuningError(f"{setup.policy!r} trains a policy per trial: the training budget must be >= 1 "
+                          f"agent-step, got {setup.train_steps}")
     for values in corners:
         kwargs = space_kwargs(setup.space, values)
+        if setup.algorithm is not None:
+            _hyperparams(setup.algorithm, setup.scenario, kwargs)
+            continue
         try:
             resolve_condition(setup.policy, setup.scenario, setup.overrides, kwargs)
         except (ValueError, TypeError) as e:
@@ -348,6 +394,28 @@ def _after_trial(study, trial) -> None:
     """Called after each trial is stored (a seam for tests)."""
 
 
+def train_trial(setup: TuneSetup, values: Mapping[str, Any], log: Callable[[str], None] = print) -> dict[str, Any]:
+    """A trained family's trial: train ``setup.algorithm`` with the sampled hyperparameters ``values`` for
+    ``setup.train_steps`` agent-steps (in this process, one thread; a finished run of the same settings is
+    reused) and return the episodes' policy keywords ``{"weights": prefix}``."""
+    import hashlib
+
+    from .rl_algorithms import RunSpec, run_training
+
+    hp = _hyperparams(setup.algorithm, setup.scenario, values)
+    spec = RunSpec(algo=setup.algorithm, out="", scenario=setup.scenario, seed=setup.seed,
+                   total_steps=setup.train_steps, hyperparams=hp, final_seeds=(), checkpoint_evals=0,
+                   name=f"{setup.algorithm}_{setup.scenario}")
+    key = hashlib.sha256(json.dumps(spec.settings(), sort_keys=True).encode()).hexdigest()[:12]
+    out = (setup.out / "runs" / f"{setup.stem}-{key}").absolute()
+    spec = dataclasses.replace(spec, out=str(out))
+    data = run_training(spec, log=lambda _: None)
+    if not data.get("reused"):
+        log(f"trained {setup.algorithm} for {data['agent_steps']} agent-steps in {data['cpu_seconds']:.0f} CPU-s "
+            f"({out})")
+    return {"weights": str(out / data["weights"])}
+
+
 def run_study(setup: TuneSetup, executor: Any = None, progress: bool = False,
               log: Callable[[str], None] = print) -> Any:
     """Run trials until ``setup.trials`` are complete (module docstring); returns the Optuna study."""
@@ -365,10 +433,13 @@ def run_study(setup: TuneSetup, executor: Any = None, progress: bool = False,
         study.sampler = _sampler(optuna, setup.seed + done, n_startup)
         trial = study.ask(dists)
         kwargs = space_kwargs(setup.space, trial.params)
-        trial.set_user_attr("kwargs", kwargs)
         t0 = time.perf_counter()
-        tasks = [setup.task(kwargs, s) for s in setup.seeds]
         try:
+            if setup.algorithm is not None:
+                trial.set_user_attr("hyperparams", kwargs)
+                kwargs = train_trial(setup, kwargs, log)
+            trial.set_user_attr("kwargs", kwargs)
+            tasks = [setup.task(kwargs, s) for s in setup.seeds]
             outcomes = run_episodes(tasks, executor, store, resume=True, progress=progress,
                                     desc=f"trial {trial.number} ({done + 1}/{setup.trials})", log=log)
         except BaseException:
@@ -443,6 +514,7 @@ def trial_rows(study, space: Mapping[str, Param]) -> list[dict[str, Any]]:
                      "constraint_bad_episodes": c[1], "feasible": a.get("feasible"),
                      "shipped": bool(a.get("shipped")), "retry_of": a.get("retry_of"), "wall_s": a.get("wall_s"),
                      **{f"param:{k}": t.params.get(k) for k in space}, "kwargs": a.get("kwargs"),
+                     "hyperparams": a.get("hyperparams"),
                      "iae_per_seed": a.get("iae_per_seed"), "failed": a.get("failed")})
     return rows
 
@@ -471,7 +543,7 @@ def write_outputs(study, setup: TuneSetup, command: str = "", plots: bool = True
     text = json.dumps(jsonable(record), indent=1)
     atomic_write(paths["study"], lambda p: p.write_text(text))
     buf = io.StringIO()
-    cols = [k for k in rows[0] if k not in ("kwargs", "iae_per_seed", "failed")] if rows else []
+    cols = [k for k in rows[0] if k not in ("kwargs", "hyperparams", "iae_per_seed", "failed")] if rows else []
     w = csv.DictWriter(buf, cols, extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
@@ -484,6 +556,9 @@ def write_outputs(study, setup: TuneSetup, command: str = "", plots: bool = True
                  "shipped_value": None if shipped is None else shipped.value, "scenario": setup.scenario,
                  "overrides": setup.overrides, "seeds": setup.seeds, "complete_trials": len(_complete(study)),
                  "command": command}
+        if setup.algorithm is not None:
+            tuned["training"] = {"algorithm": setup.algorithm, "steps": setup.train_steps,
+                                 "hyperparams": best.user_attrs.get("hyperparams")}
         paths["tuned"] = setup.out / f"{setup.stem}_tuned.json"
         text = json.dumps(jsonable(tuned), indent=1)
         atomic_write(paths["tuned"], lambda p: p.write_text(text))

@@ -1,6 +1,7 @@
 """``quad-formation tune``: a short PID study finishes and writes a tuned preset that resolves and flies;
 an interrupted study resumes without repeating a trial (and proposes what an uninterrupted one would);
-every bad input is one line and exit 2 before any episode; a missing optuna is exit 1 naming the extra."""
+a trained family (ppo) trains each trial's policy first; every bad input is one line and exit 2 before any
+episode; a missing optuna is exit 1 naming the extra."""
 
 from __future__ import annotations
 
@@ -126,6 +127,9 @@ BAD = [
     (["--storage", "OTHER", "--seeds", "101"], "holds study 'pid@paper' of another setup (seeds 100 vs 101)"),
     (["--storage", "OTHER", "--seeds", "100", "--no-resume"], "never overwrites it"),
     (["--storage", "NOTDB"], "is not an SQLite database"),
+    (["--policy", "ppo", "--param", "nosuch=0:1"], "unknown hyperparameter 'nosuch' for ppo"),
+    (["--policy", "ppo", "--param", "n_epochs=1.5:3"], "n_epochs must be int"),
+    (["--train-steps", "5"], "'pid' trains nothing per trial"),
 ]
 
 
@@ -155,3 +159,26 @@ def test_missing_optuna_is_exit_1_naming_the_extra(tmp_path, monkeypatch, capsys
     assert main(_tune(tmp_path)) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install 'quad-formation[tune]'" in err
+
+
+def test_trained_family_trains_each_trial_and_its_tuned_preset_flies(tmp_path, capsys):
+    """ppo: each trial trains a policy with the sampled hyperparameters (tiny budget) and flies the seeds with
+    it; trial 0 is the hyperparameter file's point; the tuned preset names the best trial's weights."""
+    argv = ["tune", "--policy", "ppo", "--trials", "2", "--seeds", "100", "--train-steps", "2000",
+            "--out", str(tmp_path), "--no-plots", *SHORT]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("trained ppo for") == 2 and "trial 1 (2/2)" in out
+    data = json.loads((tmp_path / "ppo@paper_tuned.json").read_text())
+    record = json.loads((tmp_path / "ppo@paper_study.json").read_text())
+    first, second = record["trials"]
+    assert first["shipped"] and first["hyperparams"]["learning_rate"] == 3e-4
+    assert first["kwargs"]["weights"] != second["kwargs"]["weights"]
+    assert data["training"]["steps"] == 2000
+    assert data["training"]["hyperparams"] == record["trials"][data["trial"]]["hyperparams"]
+    assert data["kwargs"] == record["trials"][data["trial"]]["kwargs"]
+    res = evaluate(str(tmp_path / "ppo@paper_tuned.json"), seeds=[100], overrides={"duration_s": 5.0}, record=False)
+    assert res.episodes[0].metrics["iae"] == pytest.approx(data["value"], rel=0, abs=0)
+    # run again: the finished runs are reused, nothing trains
+    assert main([*argv[:4], "3", *argv[5:]]) == 0
+    assert capsys.readouterr().out.count("trained ppo for") == 1
