@@ -14,8 +14,10 @@ policies before starting its workers (``quad_formation_env.warmup.prepare``).
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
@@ -93,6 +95,19 @@ def rl_specs() -> list[tuple]:
     return [(dense._dense_forward_nb, (np.zeros((1, 1)), net.params, net.dims, net.acts, np.zeros((1, 1))))]
 
 
+def _base_name(name: str) -> str:
+    """The preset a tuned-preset file (``PATH.json`` or ``tuned:PATH.json``) is based on; any other spec as it is."""
+    from .presets import TUNED_PREFIX
+
+    path = Path(name.removeprefix(TUNED_PREFIX)).expanduser()
+    if path.suffix != ".json" or not path.is_file():
+        return name
+    try:
+        return str(json.loads(path.read_text()).get("base", name))
+    except (OSError, ValueError, AttributeError):
+        return name
+
+
 def _env_groups(name: str) -> list[str]:
     """The simulator's group of the action mode policy ``name`` declares (both when it declares none)."""
     try:
@@ -111,7 +126,7 @@ def groups_for(policies: Iterable[str]) -> list[str]:
     out = []
     for name in map(str, policies):
         out += _env_groups(name)
-        family = name.split("/")[0]
+        family = _base_name(name).split("/")[0]
         if family.startswith("rnn_mpc"):
             out.append("rnn")
         elif family.startswith("mpc") or family.startswith("oracle_mpc"):

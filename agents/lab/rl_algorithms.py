@@ -490,11 +490,12 @@ class LearningCurve:
         self.columns = [*CURVE_COLUMNS, *(f"iae_seed{s}" for s in self.seeds)]
 
     def rows(self) -> list[dict[str, float]]:
-        """The rows written so far (numbers; an empty list without a file)."""
+        """The rows written so far (numbers: an integer cell as an int; an empty list without a file)."""
         if not self.path.is_file():
             return []
         with self.path.open(newline="") as f:
-            return [{k: float(v) for k, v in row.items() if v not in (None, "")} for row in csv.DictReader(f)]
+            return [{k: int(v) if v.lstrip("-").isdigit() else float(v) for k, v in row.items() if v not in (None, "")}
+                    for row in csv.DictReader(f)]
 
     def keep_until(self, agent_steps: int) -> list[dict[str, float]]:
         """Drop the rows past ``agent_steps`` (a resumed checkpoint's); returns the rows kept."""

@@ -123,7 +123,9 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
     assert {p.name: p.read_bytes() for p in first.iterdir() if p.is_file()} == stamps  # not trained again
     assert RunFolder(second).read()["sessions"] == [0, 200]
     with (second / "curve.csv").open() as f:
-        assert [int(r["agent_steps"]) for r in csv.DictReader(f)] == [0, 200, 400]
+        curve = list(csv.DictReader(f))
+    assert [r["agent_steps"] for r in curve] == ["0", "200", "400"]  # the rows kept at resume stay integers
+    assert all(r["rl_steps"].isdigit() for r in curve)
     for name in ("benchmark.md", "benchmark.json", "curves.png", "profiles.png", "references.json"):
         assert (out / name).is_file(), name
     table = json.loads((out / "benchmark.json").read_text())

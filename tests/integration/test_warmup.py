@@ -84,7 +84,9 @@ def test_warmup_of_the_controllers_leaves_their_flights_nothing_to_compile(tmp_p
     assert compiled == [] and "quad-formation: compiling" not in err, compiled
 
 
-def test_a_run_warms_up_the_groups_of_its_policies_keeping_dependent_groups_together():
+def test_a_run_warms_up_the_groups_of_its_policies_keeping_dependent_groups_together(tmp_path):
+    import json
+
     from agents.kernels import groups_for
     from quad_formation_env.warmup import balance
 
@@ -92,6 +94,9 @@ def test_a_run_warms_up_the_groups_of_its_policies_keeping_dependent_groups_toge
     assert groups_for(["mpc/fast"]) == ["env", "mpc"]
     assert groups_for(["rnn_mpc"]) == ["translational", "rnn"]
     assert set(groups_for(["package.module:attr"])) >= {"env", "translational", "mpc", "rnn", "pid", "rl"}
+    tuned = tmp_path / "rnn_mpc@paper_tuned.json"  # a tuned preset compiles its base preset's groups only
+    tuned.write_text(json.dumps({"format": "quad-formation-tuned/1", "base": "rnn_mpc", "kwargs": {}}))
+    assert groups_for([str(tuned)]) == groups_for([f"tuned:{tuned}"]) == ["translational", "rnn"]
     bins = balance(["env", "translational", "vector", "mpc", "rnn", "pid", "rl"], 2)
     assert len(bins) == 2 and any(b[:1] == ["env"] and {"translational", "vector"} <= set(b) for b in bins)
 
