@@ -91,6 +91,12 @@ class Tuning:
     kwargs: Mapping[str, Any]
     """The tuned constructor keywords (applied only when ``adopted``)."""
     command: str
+    train_steps: int = 0
+    """A trained family (PPO): agent-steps each trial trained for; 0 for the others."""
+    full_budget: Mapping[str, Any] | None = None
+    """A trained family's decision (``scripts/retrain_tuned.py``): the best trial's hyperparameters retrained on
+    the preset's full budget and flown on the tuning seeds next to the shipped policy (``steps``, ``value``,
+    ``shipped_value``, ``adopted``). Adopted weights replace the preset's shipped ones, so no keyword applies."""
 
     @classmethod
     def load(cls, path: Path) -> Tuning:
@@ -98,15 +104,34 @@ class Tuning:
         data = json.loads(path.read_text())
         if data.get("format") != TUNED_FORMAT:
             raise ValueError(f"{path} is not a tuned preset (format {TUNED_FORMAT!r})")
-        adopted = data["trial"] != 0 and data["value"] < data["shipped_value"]
+        full = data.get("full_budget")
+        train_steps = int(data.get("training", {}).get("steps", 0))
+        if train_steps and full is None:
+            adopted, kwargs = False, {}  # a reduced-budget trial's weights are never a preset's
+        elif full is not None:
+            adopted, kwargs = bool(full["adopted"]), {}
+        else:
+            adopted, kwargs = data["trial"] != 0 and data["value"] < data["shipped_value"], dict(data["kwargs"])
         return cls(int(data["complete_trials"]), tuple(data["seeds"]), float(data["value"]),
-                   float(data["shipped_value"]), adopted, MappingProxyType(dict(data["kwargs"])), data["command"])
+                   float(data["shipped_value"]), adopted, MappingProxyType(kwargs), data["command"], train_steps,
+                   MappingProxyType(dict(full)) if full is not None else None)
 
     def line(self) -> str:
         """One line for the tables, e.g. ``tuned, 20 trials on seeds 100-119: IAE 1.082 -> 1.060``."""
         seeds = f"{self.seeds[0]}-{self.seeds[-1]}" if list(self.seeds) == list(
             range(self.seeds[0], self.seeds[-1] + 1)) else ",".join(map(str, self.seeds))
         head = f"{self.trials} trials on seeds {seeds}"
+        if self.train_steps:
+            head = f"{self.trials} trials of {self.train_steps:,} agent-steps on seeds {seeds}"
+            study = f"IAE {self.shipped_value:.4g} -> {self.value:.4g}" if self.value < self.shipped_value else \
+                f"no trial beat its IAE {self.shipped_value:.4g}"
+            full = self.full_budget
+            if full is None:
+                return f"kept, {head}: {study}; the best trial not yet retrained on the full budget"
+            retrained = (f"retrained on {int(full['steps']):,} agent-steps: IAE {full['shipped_value']:.4g} -> "
+                         f"{full['value']:.4g}")
+            return f"{'tuned' if self.adopted else 'kept'}, {head}: {study}; {retrained}" + (
+                "" if self.adopted else " (not better: the shipped policy kept)")
         if self.adopted:
             return f"tuned, {head}: IAE {self.shipped_value:.4g} -> {self.value:.4g}"
         return f"kept, {head}: no trial beat its IAE {self.shipped_value:.4g}"
@@ -188,17 +213,27 @@ register("rnn_mpc/fast", _MPC, {"hierarchy": "fast", "predictor": "rnn"}, label=
          summary="RNN-DE-MPC 4 Hz over a rotational RNN-DE-MPC at 20 Hz", tuned=True)
 register("rnn_mpc/paper", _MPC, {"hierarchy": "paper", "predictor": "rnn"}, label="RNN-DE-MPC (paper: both 4 Hz)",
          summary="the paper's RNN-DE-MPC: both loops at 4 Hz")
-register("ppo", _RL, {}, label="PPO", summary="the shipped SB3 PPO policy, shared by all quads, over the built-in loop")
-register("mpc/oracle", "agents.lab.oracle:OracleMPC", {}, harness_only=True,
+
+
+def _settings_of(name: str) -> dict[str, Any]:
+    """A preset's keywords without its predictor: a reference row flies the settings of the controller it is
+    the reference for, so that only the model or the solver differs."""
+    return {k: v for k, v in PRESETS[name].kwargs.items() if k != "predictor"}
+
+
+register("ppo", _RL, {}, label="PPO", summary="the shipped SB3 PPO policy, shared by all quads, over the built-in loop",
+         tuned=True)
+register("mpc/oracle", "agents.lab.oracle:OracleMPC", _settings_of("rnn_mpc"), harness_only=True,
          label="oracle MPC (true plant + mean wind; reference, harness only)",
-         summary="the MPC with the plant's true model: what a perfect learned model could reach")
-register("rnn_mpc/identified", "agents.lab.identified:IdentifiedRNNMPC", {}, harness_only=True,
+         summary="the MPC with the plant's true model and rnn_mpc's settings: what a perfect learned model could "
+                 "reach")
+register("rnn_mpc/identified", "agents.lab.identified:IdentifiedRNNMPC", _settings_of("rnn_mpc"), harness_only=True,
          label="RNN-DE-MPC identified on this plant (reference, harness only)",
          summary="the shipped identification recipe run on the episode's own plant, then RNN-DE-MPC")
-register("mpc/exact", "agents.mpc.reference:ExactMPC", {"hierarchy": "builtin"}, harness_only=True,
+register("mpc/exact", "agents.mpc.reference:ExactMPC", _settings_of("mpc"), harness_only=True,
          requires=("casadi",), label="MPC, exact solver (DE + IPOPT multi-start; reference, harness only)",
          summary="mpc with each DE solve followed by CasADi/IPOPT from several starts, best by the same cost")
-register("mpc/fast-exact", "agents.mpc.reference:ExactMPC", {"hierarchy": "fast"}, harness_only=True,
+register("mpc/fast-exact", "agents.mpc.reference:ExactMPC", _settings_of("mpc/fast"), harness_only=True,
          requires=("casadi",), label="MPC (20 Hz rotational MPC), exact solver (reference, harness only)",
          summary="mpc/fast with both DE-MPCs' solves followed by CasADi/IPOPT multi-start")
 

@@ -42,7 +42,7 @@ from agents.lab.files import run_stem
 from agents.lab.formatting import fmt, seed_text
 from agents.lab.tables import PAPER_TABLE4, hierarchy_table, iae_table, label, mean_std
 from agents.lab.weight_sweep import weight_table
-from agents.presets import file_stem, public_presets
+from agents.presets import PRESETS, TUNED_DIR, file_stem, public_presets
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_SEEDS = "0-9"
@@ -69,6 +69,8 @@ MAX_BYTES = 200_000
 T975 = {1: 12.71, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
         15: 2.131, 20: 2.086, 30: 2.042}
 """Two-sided 95 % Student t quantiles by degrees of freedom (between entries the next lower one is used)."""
+STABILITY = "results/tuning_stability.json"
+"""What ``scripts/tuning_stability.py --out`` wrote for section 7 (the second study on other tuning seeds)."""
 OWN_PREFIXES = ("compare_", "sweep_", "generalize_", "fig9_")
 """Names of the figures this script writes into ``docs/figures`` (other files there are left alone)."""
 
@@ -279,6 +281,45 @@ def generalize_section(data: dict, t: Target) -> list[str]:
     return out + [f"Episodes took {data['wall_s']:.0f} s in all.", ""]
 
 
+def tuning_section(stability: dict | None) -> list[str]:
+    """Section 7: each tuned preset's study record (``agents/tuned``) and, when run, the stability check."""
+    rows = []
+    for p in (p for p in PRESETS.values() if p.tuned):
+        path = TUNED_DIR / f"{file_stem(p.name)}.json"
+        if not path.is_file():
+            rows.append(f"| `{p.name}` | | | | | not run yet |")
+            continue
+        rec = json.loads(path.read_text())
+        result = f"tuned (trial {rec['trial']})" if p.tuning.adopted else "kept"
+        rows.append(f"| `{p.name}` | {rec['complete_trials']} | {seed_text(rec['seeds'])} | "
+                    f"{rec['shipped_value']:.4f} | {rec['value']:.4f} | {100 * rec['violation_share']:.1f} % | "
+                    f"{result} |")
+    out = ["## 7. Tuning protocol", "",
+           "Every controller of the tables above was tuned by `quad-formation tune` (Optuna TPE, trial 0 = the "
+           "settings before tuning) with the same trial budget on the same tuning seeds, to the least mean IAE "
+           "subject to Table 2 violations under 5 % of the rate samples; the best trial was adopted only where it "
+           "beat trial 0 ([Tuning protocol](tuning.md)). IAE on the tuning seeds:", "",
+           "| preset | trials | tuning seeds | IAE before | IAE best | violations (best) | result |",
+           "|---|---|---|---|---|---|---|", *rows, "",
+           "Rerun one preset's study: `quad-formation tune --policy mpc --trials 24 --seeds 100-119 --workers 2`, "
+           "then copy `results/tune/mpc@paper_tuned.json` to `agents/tuned/mpc.json`.", ""]
+    if stability is None:
+        return out + [f"Stability check not run yet: `python scripts/tuning_stability.py --studies DIR1 DIR2 "
+                      f"--out {STABILITY}`.", ""]
+    seeds = stability["seeds"]
+    out += [f"Stability: a second study of each preset on other tuning seeds ({stability['studies'][1]}), both "
+            f"studies' tuned presets flown on the evaluation seeds {seed_text(seeds)}; the protocol is *stable* for "
+            "a preset when the paired difference of their IAE holds 0 in its 95 % t interval.", "",
+            "| preset | IAE, study 1's result | IAE, study 2's result | study 1 - study 2 [95 % CI] | stable |",
+            "|---|---|---|---|---|"]
+    for name, d in stability["presets"].items():
+        iae = [np.mean([d["per_seed"][k]["iae"][str(s)] for s in seeds]) for k in ("study 1", "study 2")]
+        diff = d["difference"]
+        out.append(f"| `{name}` | {iae[0]:.4f} | {iae[1]:.4f} | {diff['mean']:+.4f} ± {diff['half_width']:.4f} | "
+                   f"{'yes' if diff['stable'] else 'no'} |")
+    return out + ["", f"`{stability.get('command', 'python scripts/tuning_stability.py')}`", ""]
+
+
 def _rel(path: Path) -> str:
     try:
         return path.resolve().relative_to(ROOT).as_posix()
@@ -326,8 +367,9 @@ def provenance(runs: dict[str, dict | None]) -> list[str]:
     return out
 
 
-def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
-    """Write ``doc`` and the figures from the saved runs; returns ``doc``."""
+def build(folders: dict[str, Path], doc: Path, figs: Path, stability: Path | None = None) -> Path:
+    """Write ``doc`` and the figures from the saved runs (``stability``: the JSON of section 7's check); returns
+    ``doc``."""
     runs = {k: load(folders.get(k), k) for k in RUNS}
     made: list[str] = []
     rel = Path(os.path.relpath(figs.resolve(), doc.resolve().parent)).as_posix()
@@ -345,6 +387,7 @@ def build(folders: dict[str, Path], doc: Path, figs: Path) -> Path:
                       f"`{where}`.", ""]
         else:
             lines += fn(runs[kind], Target(folders[kind], figs, rel, made, runs))
+    lines += tuning_section(_load_file(stability)) if stability is not None else []
     lines += provenance(runs)
     for old in figs.glob("*.png"):  # stale figures of this page only (others share the folder)
         if old.name.startswith(OWN_PREFIXES) and old.name not in made:
@@ -363,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
     for kind, (folder, _, _) in RUNS.items():
         parser.add_argument(f"--{kind}", type=Path, default=ROOT / folder, metavar="DIR",
                             help=f"folder of {kind}.json (default: {folder})")
+    parser.add_argument("--stability", type=Path, default=ROOT / STABILITY, metavar="JSON",
+                        help=f"scripts/tuning_stability.py's --out (default: {STABILITY})")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs/results.md", help="page to write")
     parser.add_argument("--figures", type=Path, default=ROOT / "docs/figures", help="figure folder of the page")
     args = parser.parse_args(argv)
@@ -380,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             if code != 0:
                 print(f"{kind} failed with exit code {code}", file=sys.stderr)
                 return code
-    doc = build(folders, args.doc, args.figures)
+    doc = build(folders, args.doc, args.figures, args.stability)
     n_figs = sum(p.name.startswith(OWN_PREFIXES) for p in args.figures.glob("*.png"))
     print(f"wrote {doc} and {n_figs} figures in {args.figures}")
     return 0

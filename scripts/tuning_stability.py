@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +52,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", type=Path, default=None, help="JSON of the per-seed values")
     args = ap.parse_args()
-    report: dict = {"seeds": list(args.seeds), "studies": [str(s) for s in args.studies], "presets": {}}
+    report: dict = {"seeds": list(args.seeds), "studies": [str(s) for s in args.studies], "presets": {},
+                    "command": " ".join(["python scripts/tuning_stability.py", *sys.argv[1:]])}
     with make_executor(args.workers) as executor:
         for preset in args.presets.split(","):
             rows = {"preset": evaluate(preset, args.scenario, args.seeds, record=False, executor=executor)}

@@ -169,6 +169,23 @@ def test_make_results_builds_the_page(runs, tmp_path):
     assert "Not run yet: `python scripts/sweep_mpc_weights.py`" in empty.read_text()
 
 
+def test_make_results_tuning_section_reads_the_stability_check(tmp_path):
+    per_seed = {"study 1": {"iae": {"0": 1.0, "1": 1.2}}, "study 2": {"iae": {"0": 1.1, "1": 1.3}}}
+    check = {"seeds": [0, 1], "studies": ["s100-119", "s120-139"], "command": "python scripts/tuning_stability.py x",
+             "presets": {"mpc": {"per_seed": per_seed, "difference": {"mean": -0.1, "half_width": 0.03,
+                                                                     "stable": False}}}}
+    (tmp_path / "stability.json").write_text(json.dumps(check))
+    folders = {k: tmp_path / "none" for k in make_results.RUNS}
+    text = make_results.build(folders, tmp_path / "r.md", tmp_path / "f", tmp_path / "stability.json").read_text()
+    assert "## 7. Tuning protocol" in text
+    assert "| `mpc` | 1.1000 | 1.2000 | -0.1000 ± 0.0300 | no |" in text
+    assert "`python scripts/tuning_stability.py x`" in text
+    for preset in (p for p in make_results.PRESETS.values() if p.tuned):  # one row per preset of the protocol
+        assert f"| `{preset.name}` |" in text
+    missing = make_results.build(folders, tmp_path / "r2.md", tmp_path / "f2", tmp_path / "absent.json")
+    assert "Stability check not run yet" in missing.read_text()
+
+
 def test_fig9_hook_is_called_once_and_reused(tmp_path, monkeypatch):
     import types
 

@@ -61,3 +61,23 @@ def test_the_table_names_how_each_row_was_tuned():
     data["results"], data["skipped"] = {"paper": {"pid": res}}, {}
     table = hierarchy_table(data)
     assert table.endswith(note) and table.count("\n| ") == 1  # the one row, then the note
+
+
+@pytest.mark.parametrize("full, adopted", [(None, False), ({"steps": 6_000_000, "value": 1.2, "shipped_value": 1.25,
+                                                            "adopted": True}, True),
+                                           ({"steps": 6_000_000, "value": 1.3, "shipped_value": 1.25,
+                                             "adopted": False}, False)])
+def test_a_trained_family_is_decided_on_its_full_budget(tuned_dir, full, adopted):
+    """A trial's weights trained on the reduced budget never become the preset's: only the full-budget retrain
+    decides, and its weights ship as the preset's own (no keyword applies)."""
+    _record(tuned_dir / "testfamily+e.json", 17, 1.296, 1.331)
+    data = json.loads((tuned_dir / "testfamily+e.json").read_text())
+    data["kwargs"], data["training"] = {"weights": "/tmp/trial17/ppo_paper"}, {"algorithm": "ppo", "steps": 500000}
+    if full is not None:
+        data["full_budget"] = full
+    (tuned_dir / "testfamily+e.json").write_text(json.dumps(data))
+    p = presets.register("testfamily/e", "agents.rl:RLPolicy", label="t", summary="t", tuned=True)
+    assert p.tuning.adopted is adopted and "weights" not in p.kwargs
+    line = p.tuning.line()
+    assert line.startswith(("tuned" if adopted else "kept") + ", 20 trials of 500,000 agent-steps on seeds 100-119")
+    assert ("retrained on 6,000,000 agent-steps" in line) is (full is not None)
