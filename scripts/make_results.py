@@ -307,9 +307,10 @@ def tuning_section(stability: dict | None) -> list[str]:
         return out + [f"Stability check not run yet: `python scripts/tuning_stability.py --studies DIR1 DIR2 "
                       f"--out {STABILITY}`.", ""]
     seeds = stability["seeds"]
-    out += [f"Stability: a second study of each preset on other tuning seeds ({stability['studies'][1]}), both "
-            f"studies' tuned presets flown on the evaluation seeds {seed_text(seeds)}; the protocol is *stable* for "
-            "a preset when the paired difference of their IAE holds 0 in its 95 % t interval.", "",
+    out += [f"Stability: a second study of each preset from the same settings, on other tuning seeds and with "
+            f"another sampler seed (`{stability['studies'][1]}`), both studies' tuned presets flown on the "
+            f"evaluation seeds {seed_text(seeds)}; the protocol is *stable* for a preset when the paired difference "
+            "of their IAE holds 0 in its 95 % t interval.", "",
             "| preset | IAE, study 1's result | IAE, study 2's result | study 1 - study 2 [95 % CI] | stable |",
             "|---|---|---|---|---|"]
     for name, d in stability["presets"].items():

@@ -32,6 +32,13 @@ def test_oracle_is_harness_only_and_needs_the_plant():
 def test_oracle_flies_and_equals_the_nominal_mpc_without_plant_effects():
     ov = {"duration_s": 4.0, "effects": PlantEffects()}
     oracle = evaluate("oracle_mpc", "paper", [0], ov, record=False)
-    nominal = evaluate("mpc", "paper", [0], ov, record=False)
+    nominal = evaluate("mpc", "paper", [0], ov, record=False, policy_kwargs=dict(PRESETS["mpc/oracle"].kwargs))
     assert oracle.episodes[0].completed
     np.testing.assert_allclose(oracle.metric("iae"), nominal.metric("iae"), rtol=1e-9)
+
+
+def test_reference_rows_fly_the_settings_of_what_they_are_a_reference_for():
+    without_model = {k: v for k, v in PRESETS["rnn_mpc"].kwargs.items() if k != "predictor"}
+    assert dict(PRESETS["mpc/oracle"].kwargs) == without_model == dict(PRESETS["rnn_mpc/identified"].kwargs)
+    assert dict(PRESETS["mpc/exact"].kwargs) == dict(PRESETS["mpc"].kwargs)
+    assert dict(PRESETS["mpc/fast-exact"].kwargs) == dict(PRESETS["mpc/fast"].kwargs)
