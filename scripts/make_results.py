@@ -291,6 +291,10 @@ def tuning_section(stability: dict | None) -> list[str]:
             continue
         rec = json.loads(path.read_text())
         result = f"tuned (trial {rec['trial']})" if p.tuning.adopted else "kept"
+        if "full_budget" in rec:  # a trained family: decided by its best trial retrained on the full budget
+            fb = rec["full_budget"]
+            result += (f" (trial {rec['trial']} retrained on {fb['steps']:,} agent-steps: IAE {fb['value']:.4f} "
+                       f"against the shipped {fb['shipped_value']:.4f})")
         rows.append(f"| `{p.name}` | {rec['complete_trials']} | {seed_text(rec['seeds'])} | "
                     f"{rec['shipped_value']:.4f} | {rec['value']:.4f} | {100 * rec['violation_share']:.1f} % | "
                     f"{result} |")
@@ -310,13 +314,15 @@ def tuning_section(stability: dict | None) -> list[str]:
     out += [f"Stability: a second study of each preset from the same settings, on other tuning seeds and with "
             f"another sampler seed (`{stability['studies'][1]}`), both studies' tuned presets flown on the "
             f"evaluation seeds {seed_text(seeds)}; the protocol is *stable* for a preset when the paired difference "
-            "of their IAE holds 0 in its 95 % t interval.", "",
-            "| preset | IAE, study 1's result | IAE, study 2's result | study 1 - study 2 [95 % CI] | stable |",
-            "|---|---|---|---|---|"]
+            "of their IAE holds 0 in its 95 % t interval (a stricter test than comparing the move with the "
+            "half-width of the row's interval in tables 1a/1b).", "",
+            "| preset | IAE, study 1's result | IAE, study 2's result | move | study 1 - study 2 [95 % CI] | stable |",
+            "|---|---|---|---|---|---|"]
     for name, d in stability["presets"].items():
         iae = [np.mean([d["per_seed"][k]["iae"][str(s)] for s in seeds]) for k in ("study 1", "study 2")]
         diff = d["difference"]
-        out.append(f"| `{name}` | {iae[0]:.4f} | {iae[1]:.4f} | {diff['mean']:+.4f} ± {diff['half_width']:.4f} | "
+        out.append(f"| `{name}` | {iae[0]:.4f} | {iae[1]:.4f} | {100 * abs(iae[1] / iae[0] - 1):.1f} % | "
+                   f"{diff['mean']:+.4f} ± {diff['half_width']:.4f} | "
                    f"{'yes' if diff['stable'] else 'no'} |")
     return out + ["", f"`{stability.get('command', 'python scripts/tuning_stability.py')}`", ""]
 

@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     training = record["training"]
     hp = [f"{k}={json.dumps(v)}" for k, v in training["hyperparams"].items()]
     train = ["train-rl", "--algo", training["algorithm"], "--scenario", record["scenario"], "--steps",
-             str(args.steps), "--seed", str(args.seed), "--eval-every", "0", "--final-eval-seeds", "0", "--out", str(args.out), "--quiet",
+             str(args.steps), "--seed", str(args.seed), "--eval-every", "0", "--final-eval-seeds", "0",
+             "--out", str(args.out), "--quiet",
              *(["--pretrain-steps", str(args.pretrain_steps)] if args.pretrain_steps is not None else []),
              "--hyperparams", *hp]
     code = cli_main(train)

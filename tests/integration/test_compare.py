@@ -178,7 +178,7 @@ def test_make_results_tuning_section_reads_the_stability_check(tmp_path):
     folders = {k: tmp_path / "none" for k in make_results.RUNS}
     text = make_results.build(folders, tmp_path / "r.md", tmp_path / "f", tmp_path / "stability.json").read_text()
     assert "## 7. Tuning protocol" in text
-    assert "| `mpc` | 1.1000 | 1.2000 | -0.1000 ± 0.0300 | no |" in text
+    assert "| `mpc` | 1.1000 | 1.2000 | 9.1 % | -0.1000 ± 0.0300 | no |" in text
     assert "`python scripts/tuning_stability.py x`" in text
     for preset in (p for p in make_results.PRESETS.values() if p.tuned):  # one row per preset of the protocol
         assert f"| `{preset.name}` |" in text
