@@ -106,10 +106,8 @@ class Tuning:
             raise ValueError(f"{path} is not a tuned preset (format {TUNED_FORMAT!r})")
         full = data.get("full_budget")
         train_steps = int(data.get("training", {}).get("steps", 0))
-        if train_steps and full is None:
-            adopted, kwargs = False, {}  # a reduced-budget trial's weights are never a preset's
-        elif full is not None:
-            adopted, kwargs = bool(full["adopted"]), {}
+        if train_steps or full is not None:  # a reduced-budget trial's weights are never a preset's
+            adopted, kwargs = bool(full and full["adopted"]), {}
         else:
             adopted, kwargs = data["trial"] != 0 and data["value"] < data["shipped_value"], dict(data["kwargs"])
         return cls(int(data["complete_trials"]), tuple(data["seeds"]), float(data["value"]),
