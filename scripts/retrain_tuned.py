@@ -24,17 +24,16 @@ from pathlib import Path
 from agents.cli import main as cli_main
 from agents.lab.evaluation import evaluate
 from agents.lab.executors import make_executor
-from agents.lab.tuning import VIOLATION_LIMIT
+from agents.lab.tuning import score
 
 
-def _fly(policy: str, kwargs: dict, record: dict, executor) -> tuple[float, float, bool]:
-    """Mean IAE, pooled Table 2 violation share and whether every episode completed, on the record's seeds."""
+def _fly(policy: str, kwargs: dict, record: dict, executor) -> dict:
+    """The tables' rule on the record's seeds (``agents.lab.tuning.score``: value, violation share, feasible)."""
     result = evaluate(policy, record["scenario"], record["seeds"], dict(record["overrides"]), record=False,
                       policy_kwargs=kwargs, executor=executor)
-    eps = result.episodes
-    share = sum(e.metrics["violations"] for e in eps) / sum(e.metrics["rate_samples"] for e in eps)
-    complete = len(eps) == len(record["seeds"]) and all(e.completed for e in eps)
-    return sum(e.metrics["iae"] for e in eps) / len(eps), share, complete
+    out = score(result.episodes)
+    out["feasible"] = out["feasible"] and len(result.episodes) == len(record["seeds"])  # none failed
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,9 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     run = json.loads((args.out / "run.json").read_text())
     weights = str((args.out / run["weights"]).resolve())
     with make_executor(args.workers) as executor:
-        value, share, complete = _fly(record["base"], {"weights": weights}, record, executor)
-        shipped, shipped_share, _ = _fly(record["base"], {}, record, executor)
-    adopted = complete and share <= VIOLATION_LIMIT and value < shipped
+        new = _fly(record["base"], {"weights": weights}, record, executor)
+        old = _fly(record["base"], {}, record, executor)
+    value, share, shipped, shipped_share = new["value"], new["violation_share"], old["value"], old["violation_share"]
+    adopted = new["feasible"] and value < shipped
     record["full_budget"] = {"steps": args.steps, "seed": args.seed, "pretrain_steps": args.pretrain_steps,
                              "run": str(args.out), "value": value, "shipped_value": shipped,
                              "violation_share": share, "shipped_violation_share": shipped_share,
