@@ -48,6 +48,7 @@ import importlib.util
 import json
 import math
 import os
+import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -225,6 +226,7 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
         say(f"{key}: {len(plan.seeds)} runs x {total} RL agent-steps")
     results: dict[int, dict[str, Any]] = {}
     failed: list[str] = []
+    invocation = Invocation(plan)
 
     def handle(outcome: Any) -> None:
         spec = plan.specs[outcome.index]
@@ -232,20 +234,27 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
         if outcome.error is not None:
             failed.append(f"{what}: {outcome.error}")
             say(f"{what}: failed: {outcome.error}")
+            invocation.count("failed")
             return
         run = outcome.value["run"]
         results[outcome.index] = run
         for line in outcome.value["log"]:
             say(line)
-        if not run.get("reused"):
+        if run.get("reused"):
+            invocation.count("reused")
+        else:
             resumed = [s for s in run.get("sessions", [])[1:]]
             note = f", resumed from {resumed[-1]} agent-steps" if resumed else ""
             say(f"{what}: trained, {run['agent_steps']} agent-steps in {run['cpu_seconds']:.0f} CPU-s{note}")
+            invocation.count("resumed" if resumed else "trained")
 
     interrupts.run_tasks(executor, run_task, plan.specs, handle)
     refs = reference_results(plan, executor, say)
     runs = [results[i] for i in sorted(results)]
     table = aggregate(plan, runs, refs)
+    invocation.count("finished")
+    table["invocations"] = invocation.entries()
+    table["markdown"] = markdown(table, plan.references)
     write_outputs(plan, table, runs, refs)
     say(table["markdown"])
     say(f"wrote {plan.out / 'benchmark.md'}, benchmark.json, curves.png, profiles.png")
@@ -253,6 +262,47 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
         say(f"{len(failed)} run(s) failed: " + "; ".join(failed))
         return 1
     return 0
+
+
+class Invocation:
+    """This invocation's line of ``<out>/invocations.json``: the benchmark's wall-time record over every
+    invocation (a killed one keeps the time of its last finished run). Rewritten whenever a run ends."""
+
+    def __init__(self, plan: BenchmarkPlan) -> None:
+        import datetime
+
+        from .provenance import environment_info
+
+        self.path = plan.out / "invocations.json"
+        self.t0 = time.monotonic()
+        env = environment_info()
+        self.entry: dict[str, Any] = {
+            "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "command": plan.command or env["command"], "git_commit": env["git_commit"],
+            "load_average_1min": env["load_average_1min"], "wall_s": 0.0, "finished": False,
+            "trained": 0, "resumed": 0, "reused": 0, "failed": 0}
+        self._write()
+
+    def count(self, what: str) -> None:
+        """Count a run ``what`` (trained / resumed / reused / failed), or mark the invocation ``finished``."""
+        if what == "finished":
+            self.entry["finished"] = True
+        else:
+            self.entry[what] += 1
+        self.entry["wall_s"] = round(time.monotonic() - self.t0, 1)
+        self._write()
+
+    def entries(self) -> list[dict[str, Any]]:
+        """Every invocation recorded in the folder, this one last."""
+        try:
+            old = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            old = []
+        return [e for e in old if isinstance(e, dict) and e.get("started") != self.entry["started"]] + [self.entry]
+
+    def _write(self) -> None:
+        text = json.dumps(jsonable(self.entries()), indent=2) + "\n"
+        atomic_write(self.path, lambda p: p.write_text(text))
 
 
 def reference_results(plan: BenchmarkPlan, executor: Any = None, log: Callable[[str], None] = print
@@ -422,7 +472,7 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
             row["steps_to_reference"] = float(np.median(got)) if got else None
             row["reached_reference"] = f"{len(got)}/{len(reach)}"
         rows.append(row)
-    table = {"reference": base, "scenarios": list(plan.scenarios), "final_seeds": list(plan.final_seeds),
+    table = {"command": plan.command, "reference": base, "scenarios": list(plan.scenarios), "final_seeds": list(plan.final_seeds),
              "curve_seeds": list(plan.curve_seeds), "training_seeds": list(plan.seeds), "budgets": dict(plan.budgets),
              "score": f"IAE_{base} / IAE per final-seed episode (1 = {base}, higher is better)",
              "bootstrap_reps": plan.reps, "rows": rows,
@@ -439,6 +489,16 @@ def _fmt(x: Any, digits: int = 3) -> str:
     return str(x)
 
 
+def _wall_text(table: Mapping[str, Any]) -> str:
+    runs = table.get("invocations") or []
+    if not runs:
+        return ""
+    wall = sum(float(e.get("wall_s", 0.0)) for e in runs)
+    killed = sum(not e.get("finished") for e in runs)
+    return (f" Wall time of the benchmark: {wall:.0f} s over {len(runs)} invocation(s)"
+            + (f", {killed} of them interrupted (counted to its last finished run)" if killed else "") + ".")
+
+
 def markdown(table: Mapping[str, Any], references: Sequence[str]) -> str:
     """The table as markdown (one row per reference and algorithm)."""
     base = table["reference"]
@@ -449,7 +509,7 @@ def markdown(table: Mapping[str, Any], references: Sequence[str]) -> str:
              f"{table['curve_seeds']}, training seeds {table['training_seeds']}. Score = {table['score']}; IQM "
              f"and probability of improvement with 95 % stratified bootstrap intervals (rliable, "
              f"{table['bootstrap_reps']} reps). IAE, violations (Table 2, per episode), crashes: means over runs and "
-             f"final seeds. CPU-s / wall-s: training, evaluations excluded.", "",
+             f"final seeds. CPU-s / wall-s: training, evaluations excluded.{_wall_text(table)}", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table["rows"]:
         if not r.get("runs"):

@@ -136,6 +136,12 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
         assert 0.0 <= rows[algo]["p_improve_pid"] <= 1.0 and "p_improve_pid/paper" in rows[algo]
         assert rows[algo]["cpu_seconds"] > 0 and rows[algo]["reached_reference"].endswith("/2")
     assert "| ppo |" in (out / "benchmark.md").read_text()
+    # the wall-time record: the killed invocation up to its last finished run, then the rerun, finished
+    killed_entry, rerun = table["invocations"]
+    assert not killed_entry["finished"] and killed_entry["trained"] == 1 and killed_entry["wall_s"] > 0
+    assert rerun["finished"] and (rerun["reused"], rerun["resumed"], rerun["trained"]) == (1, 1, 2)
+    assert json.loads((out / "invocations.json").read_text()) == table["invocations"]
+    assert "over 2 invocation(s), 1 of them interrupted" in (out / "benchmark.md").read_text()
     # a run folder is a policy spec (compare, evaluate): its weights through RLPolicy
     from agents.lab.evaluation import evaluate
     from agents.presets import resolve
