@@ -472,7 +472,8 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
             row["steps_to_reference"] = float(np.median(got)) if got else None
             row["reached_reference"] = f"{len(got)}/{len(reach)}"
         rows.append(row)
-    table = {"command": plan.command, "reference": base, "scenarios": list(plan.scenarios), "final_seeds": list(plan.final_seeds),
+    table = {"command": plan.command, "reference": base, "scenarios": list(plan.scenarios),
+             "final_seeds": list(plan.final_seeds),
              "curve_seeds": list(plan.curve_seeds), "training_seeds": list(plan.seeds), "budgets": dict(plan.budgets),
              "score": f"IAE_{base} / IAE per final-seed episode (1 = {base}, higher is better)",
              "bootstrap_reps": plan.reps, "rows": rows,
