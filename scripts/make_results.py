@@ -71,7 +71,11 @@ T975 = {1: 12.71, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8:
 """Two-sided 95 % Student t quantiles by degrees of freedom (between entries the next lower one is used)."""
 STABILITY = "results/tuning_stability.json"
 """What ``scripts/tuning_stability.py --out`` wrote for section 7 (the second study on other tuning seeds)."""
-OWN_PREFIXES = ("compare_", "sweep_", "generalize_", "fig9_")
+RL_BENCHMARK = "results/rl-benchmark"
+RL_COMMAND = ("quad-formation rl-benchmark --algos ppo,sac,td3,mappo,ippo,a2c --seeds 0-2 --workers 2 "
+              "--references pid,mpc,ppo --out " + RL_BENCHMARK)
+"""Section 8's folder (``quad-formation rl-benchmark --out``; not among ``RUNS``: hours, run it on its own)."""
+OWN_PREFIXES = ("compare_", "sweep_", "generalize_", "fig9_", "rl_benchmark_")
 """Names of the figures this script writes into ``docs/figures`` (other files there are left alone)."""
 
 
@@ -327,6 +331,30 @@ def tuning_section(stability: dict | None) -> list[str]:
     return out + ["", f"`{stability.get('command', 'python scripts/tuning_stability.py')}`", ""]
 
 
+def rl_benchmark_section(folder: Path | None, t: Target) -> list[str]:
+    """Section 8: the RL benchmark's table (``benchmark.json``), budgets, wall time and figures."""
+    out = ["## 8. RL benchmark", ""]
+    data = _load_file(folder / "benchmark.json") if folder is not None else None
+    if data is None:
+        return out + [f"Not run yet: `{RL_COMMAND}` (about 2 h on 2 cores).", ""]
+    budgets = ", ".join(f"{k.split('@')[0]} {v:,}" for k, v in data["budgets"].items())
+    out += ["Every algorithm trains one policy shared by the quads ([Train RL](train-rl.md#rl-benchmark)) on "
+            f"an equal training-CPU budget converted to agent-steps per algorithm ({budgets} agent-steps per run).",
+            "", (folder / "benchmark.md").read_text().strip(), ""]
+    for name, alt in (("curves.png", "learning curves"), ("profiles.png", "performance profiles")):
+        img = t.figure(name, f"rl_benchmark_{name}", f"RL benchmark: {alt}")
+        out += [img, ""] if img else []
+    runs = data.get("invocations") or []
+    if runs:
+        out += ["| invocation started (UTC) | wall time [s] | trained | resumed | reused | finished | git commit |",
+                "|---|---|---|---|---|---|---|"]
+        out += [f"| {e['started']} | {e['wall_s']:.0f} | {e['trained']} | {e['resumed']} | {e['reused']} | "
+                f"{'yes' if e['finished'] else 'no (killed)'} | {e['git_commit']} |" for e in runs]
+        out += ["", f"Wall time in all: {sum(e['wall_s'] for e in runs) / 3600:.2f} h (an interrupted invocation "
+                "counts to its last finished run)."]
+    return out + ["", f"`{(data.get('command') or RL_COMMAND).replace(f'{ROOT}/', '')}`", ""]
+
+
 def _rel(path: Path) -> str:
     try:
         return path.resolve().relative_to(ROOT).as_posix()
@@ -374,9 +402,10 @@ def provenance(runs: dict[str, dict | None]) -> list[str]:
     return out
 
 
-def build(folders: dict[str, Path], doc: Path, figs: Path, stability: Path | None = None) -> Path:
-    """Write ``doc`` and the figures from the saved runs (``stability``: the JSON of section 7's check); returns
-    ``doc``."""
+def build(folders: dict[str, Path], doc: Path, figs: Path, stability: Path | None = None,
+          rl_benchmark: Path | None = None) -> Path:
+    """Write ``doc`` and the figures from the saved runs (``stability``: the JSON of section 7's check;
+    ``rl_benchmark``: section 8's folder); returns ``doc``."""
     runs = {k: load(folders.get(k), k) for k in RUNS}
     made: list[str] = []
     rel = Path(os.path.relpath(figs.resolve(), doc.resolve().parent)).as_posix()
@@ -395,6 +424,7 @@ def build(folders: dict[str, Path], doc: Path, figs: Path, stability: Path | Non
         else:
             lines += fn(runs[kind], Target(folders[kind], figs, rel, made, runs))
     lines += tuning_section(_load_file(stability)) if stability is not None else []
+    lines += rl_benchmark_section(rl_benchmark, Target(rl_benchmark or ROOT, figs, rel, made))
     lines += provenance(runs)
     for old in figs.glob("*.png"):  # stale figures of this page only (others share the folder)
         if old.name.startswith(OWN_PREFIXES) and old.name not in made:
@@ -415,6 +445,8 @@ def main(argv: list[str] | None = None) -> int:
                             help=f"folder of {kind}.json (default: {folder})")
     parser.add_argument("--stability", type=Path, default=ROOT / STABILITY, metavar="JSON",
                         help=f"scripts/tuning_stability.py's --out (default: {STABILITY})")
+    parser.add_argument("--rl-benchmark", type=Path, default=ROOT / RL_BENCHMARK, metavar="DIR",
+                        help=f"quad-formation rl-benchmark's --out (default: {RL_BENCHMARK})")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs/results.md", help="page to write")
     parser.add_argument("--figures", type=Path, default=ROOT / "docs/figures", help="figure folder of the page")
     args = parser.parse_args(argv)
@@ -432,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
             if code != 0:
                 print(f"{kind} failed with exit code {code}", file=sys.stderr)
                 return code
-    doc = build(folders, args.doc, args.figures, args.stability)
+    doc = build(folders, args.doc, args.figures, args.stability, args.rl_benchmark)
     n_figs = sum(p.name.startswith(OWN_PREFIXES) for p in args.figures.glob("*.png"))
     print(f"wrote {doc} and {n_figs} figures in {args.figures}")
     return 0

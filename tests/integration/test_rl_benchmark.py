@@ -142,6 +142,19 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
     assert rerun["finished"] and (rerun["reused"], rerun["resumed"], rerun["trained"]) == (1, 1, 2)
     assert json.loads((out / "invocations.json").read_text()) == table["invocations"]
     assert "over 2 invocation(s), 1 of them interrupted" in (out / "benchmark.md").read_text()
+    # the results page's section 8 from this folder: the table, both figures, the invocations, the command
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    import make_results
+
+    page = make_results.build({k: tmp_path / "none" for k in make_results.RUNS}, tmp_path / "r.md", tmp_path / "f",
+                              rl_benchmark=out).read_text()
+    section = page.split("## 8. RL benchmark", 1)[1]
+    assert "| ppo |" in section and "| a2c |" in section and "no (killed)" in section
+    assert sorted(p.name for p in (tmp_path / "f").glob("rl_benchmark_*")) == ["rl_benchmark_curves.png",
+                                                                              "rl_benchmark_profiles.png"]
+    assert "--algos ppo,a2c" in section
+    assert "Not run yet" in make_results.build({}, tmp_path / "r2.md", tmp_path / "f2",
+                                               rl_benchmark=tmp_path / "none").read_text().split("## 8.", 1)[1]
     # a run folder is a policy spec (compare, evaluate): its weights through RLPolicy
     from agents.lab.evaluation import evaluate
     from agents.presets import resolve
