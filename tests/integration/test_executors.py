@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -190,6 +191,54 @@ def _summary(out: Path) -> dict:
         e["metrics"] = {k: v for k, v in e["metrics"].items() if not is_timing(k)}
     return {k: data[k] for k in ("episodes", "seeds", "failed")} | {
         "summary": {k: v for k, v in data["summary"].items() if not is_timing(k)}}
+
+
+ORPHAN_MAKER = """
+import os, sys, time
+from pathlib import Path
+from agents.lab.executors import ProcessExecutor
+sys.path.insert(0, sys.argv[2])
+from test_executors import _write_pid_then_sleep
+with ProcessExecutor(1) as ex:
+    list(ex.imap(_write_pid_then_sleep, [sys.argv[1]]))
+"""
+
+
+def _write_pid_then_sleep(path):
+    Path(path).write_text(str(os.getpid()))
+    time.sleep(120)
+
+
+def test_a_worker_of_a_sigkilled_command_does_not_run_on(tmp_path):
+    """SIGKILL stops the command only (its workers are in sessions of their own): they must exit by themselves."""
+    marker = tmp_path / "worker.pid"
+    proc = subprocess.Popen([sys.executable, "-c", ORPHAN_MAKER, str(marker), str(Path(__file__).parent)],
+                            env={**os.environ, "PYTHONPATH": str(ROOT)}, start_new_session=True)
+    try:
+        for _ in range(600):
+            if marker.exists() and marker.read_text():
+                break
+            time.sleep(0.1)
+        worker = int(marker.read_text())
+        proc.kill()
+        proc.wait(10)
+        for _ in range(100):
+            if not _alive(worker):
+                break
+            time.sleep(0.1)
+        assert not _alive(worker), "the worker ran on after its command was killed"
+    finally:
+        proc.kill()
+        if marker.exists() and marker.read_text() and _alive(int(marker.read_text())):
+            os.kill(int(marker.read_text()), signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
 
 
 def test_sigkill_mid_run_then_resume_gives_the_uninterrupted_summary(tmp_path):
