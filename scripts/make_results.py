@@ -350,8 +350,10 @@ def rl_benchmark_section(folder: Path | None, t: Target) -> list[str]:
                 "|---|---|---|---|---|---|---|"]
         out += [f"| {e['started']} | {e['wall_s']:.0f} | {e['trained']} | {e['resumed']} | {e['reused']} | "
                 f"{'yes' if e['finished'] else 'no (killed)'} | {e['git_commit']} |" for e in runs]
+        notes = [f"{e['started']}: {e['note']}" for e in runs if e.get("note")]
         out += ["", f"Wall time in all: {sum(e['wall_s'] for e in runs) / 3600:.2f} h (an interrupted invocation "
-                "counts to its last finished run)."]
+                "counts to its last record, at most 30 s before it ended; the time between invocations is not "
+                "counted)." + "".join(f" {n}." for n in notes)]
     return out + ["", f"`{(data.get('command') or RL_COMMAND).replace(f'{ROOT}/', '')}`", ""]
 
 

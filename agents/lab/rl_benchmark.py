@@ -266,15 +266,18 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
 
 class Invocation:
     """This invocation's line of ``<out>/invocations.json``: the benchmark's wall-time record over every
-    invocation (a killed one keeps the time of its last finished run). Rewritten whenever a run ends."""
+    invocation. Rewritten when a run ends and every ``heartbeat_s`` (a killed invocation keeps the time
+    of its last write)."""
 
-    def __init__(self, plan: BenchmarkPlan) -> None:
+    def __init__(self, plan: BenchmarkPlan, heartbeat_s: float = 30.0) -> None:
         import datetime
+        import threading
 
         from .provenance import environment_info
 
         self.path = plan.out / "invocations.json"
         self.t0 = time.monotonic()
+        self._lock = threading.Lock()
         env = environment_info()
         self.entry: dict[str, Any] = {
             "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -282,14 +285,21 @@ class Invocation:
             "load_average_1min": env["load_average_1min"], "wall_s": 0.0, "finished": False,
             "trained": 0, "resumed": 0, "reused": 0, "failed": 0}
         self._write()
+        beat = threading.Event()
+
+        def heartbeat() -> None:
+            while not beat.wait(heartbeat_s) and not self.entry["finished"]:
+                self._write()
+
+        threading.Thread(target=heartbeat, name="benchmark-heartbeat", daemon=True).start()
 
     def count(self, what: str) -> None:
         """Count a run ``what`` (trained / resumed / reused / failed), or mark the invocation ``finished``."""
-        if what == "finished":
-            self.entry["finished"] = True
-        else:
-            self.entry[what] += 1
-        self.entry["wall_s"] = round(time.monotonic() - self.t0, 1)
+        with self._lock:
+            if what == "finished":
+                self.entry["finished"] = True
+            else:
+                self.entry[what] += 1
         self._write()
 
     def entries(self) -> list[dict[str, Any]]:
@@ -301,8 +311,10 @@ class Invocation:
         return [e for e in old if isinstance(e, dict) and e.get("started") != self.entry["started"]] + [self.entry]
 
     def _write(self) -> None:
-        text = json.dumps(jsonable(self.entries()), indent=2) + "\n"
-        atomic_write(self.path, lambda p: p.write_text(text))
+        with self._lock:
+            self.entry["wall_s"] = round(time.monotonic() - self.t0, 1)
+            text = json.dumps(jsonable(self.entries()), indent=2) + "\n"
+            atomic_write(self.path, lambda p: p.write_text(text))
 
 
 def reference_results(plan: BenchmarkPlan, executor: Any = None, log: Callable[[str], None] = print
@@ -497,7 +509,8 @@ def _wall_text(table: Mapping[str, Any]) -> str:
     wall = sum(float(e.get("wall_s", 0.0)) for e in runs)
     killed = sum(not e.get("finished") for e in runs)
     return (f" Wall time of the benchmark: {wall:.0f} s over {len(runs)} invocation(s)"
-            + (f", {killed} of them interrupted (counted to its last finished run)" if killed else "") + ".")
+            + (f", {killed} of them interrupted (counted to its last record, at most 30 s before the end)"
+               if killed else "") + ".")
 
 
 def markdown(table: Mapping[str, Any], references: Sequence[str]) -> str:
