@@ -3,7 +3,7 @@
 Groups (``quad_formation_env.warmup.GROUPS`` names them): ``mpc`` (the nominal model's DE-MPC: the
 fused cost and generation loop, the nominal rollout of the output compensation), ``rnn`` (the
 DE-MPC with an RNN predictor: the scoring of predicted states, the DE's generation kernels, the
-RNN's rollout), ``pid`` (the attitude PD torques) and ``rl`` (the RL actors' dense network).
+RNN's rollout), ``pid`` (the attitude PD torques) and ``rl`` (the RL actors' dense network and observation features).
 Each ``*_specs`` function builds example arguments of the exact types the controllers pass
 (through the same constructors), so the warm-up compiles, and the cache check looks up, the very
 specializations a flight uses.
@@ -88,11 +88,15 @@ def pid_specs() -> list[tuple]:
 
 
 def rl_specs() -> list[tuple]:
-    """The ``rl`` group: the RL actors' float64 dense network (``agents.dense``)."""
-    from . import dense
+    """The ``rl`` group: the RL actors' float64 dense network (``agents.dense``) and their observation
+    features (``agents.rl.ObservationFeatures``)."""
+    from . import dense, rl
 
     net = dense.DenseNet.from_layers([(np.zeros((1, 1)), np.zeros(1), "tanh")])
-    return [(dense._dense_forward_nb, (np.zeros((1, 1)), net.params, net.dims, net.acts, np.zeros((1, 1))))]
+    feats = rl.ObservationFeatures(rl.ObservationLayout(2, 1), 1.0)
+    return [(dense._dense_forward_nb, (np.zeros((1, 1)), net.params, net.dims, net.acts, np.zeros((1, 1)))),
+            (rl._features_nb, (np.zeros((1, feats.layout.size), np.float32), feats._offsets, np.float32(1.0),
+                               np.float32(1.0), np.zeros((1, feats.size), np.float32)))]
 
 
 def _base_name(name: str) -> str:

@@ -19,6 +19,7 @@ with ``safetensors`` only: nothing is unpickled (no ``torch.load``, no SB3 ``.zi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
@@ -33,8 +35,9 @@ from torch import nn
 from quad_formation_env.config import ActionMode, PublicConfig
 from quad_formation_env.core import action_bounds
 from quad_formation_env.dynamics import translational_inputs
+from quad_formation_env.jit import JIT
 from quad_formation_env.observations import ObservationLayout
-from quad_formation_env.state import ATTITUDE, RATES, VELOCITY, wrap_angle
+from quad_formation_env.state import ATTITUDE, RATES, VELOCITY
 
 from .base import PolicyBase
 from .dense import Actor
@@ -176,36 +179,78 @@ class ObservationFeatures:
                              f"this version reads {FEATURES_VERSION!r}")
         return cls(ObservationLayout(int(spec["n_quads"]), int(spec["preview_steps"])), float(spec["d_safe_m"]))
 
+    @functools.cached_property
+    def _offsets(self) -> np.ndarray:
+        """Where the kernel reads each part: observation columns (see ``_features_nb``)."""
+        sl = self.layout.slices
+        st = sl["state"].start
+        return np.array([*(st + i for i in VELOCITY), *(st + i for i in ATTITUDE), *(st + i for i in RATES),
+                         sl["ref_velocity"].start, sl["ref_acceleration"].start, sl["position_error"].start,
+                         sl["preview"].start, sl["attitude_ref"].start, sl["neighbor_rel_position"].start,
+                         sl["neighbor_mask"].start, sl["leader_flag"].start, self.layout.preview_steps,
+                         self.n_neighbors], dtype=np.int64)
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        lay = self.layout
         obs = np.asarray(obs, dtype=np.float32)
-        state = lay.get(obs, "state")
-        err = lay.get(obs, "position_error")
-        att_ref = lay.get(obs, "attitude_ref")
-        att = state[..., ATTITUDE].copy()
-        att[..., 2] = wrap_angle(att[..., 2] - att_ref[..., 2])
-        vel = state[..., VELOCITY]
-        preview = lay.get(obs, "preview") - err[..., None, :]
-        parts = [
-            err / 2.0,
-            (lay.get(obs, "ref_velocity") - vel) / 2.0,
-            lay.get(obs, "ref_acceleration") / 4.0,
-            preview.reshape(obs.shape[:-1] + (-1,)) / 2.0,
-            att / 0.5,
-            state[..., RATES],
-            att_ref[..., :2] / 0.5,
-            vel / 5.0,
-            lay.get(obs, "leader_flag"),
-        ]
-        if self.n_neighbors:
-            rel = lay.get(obs, "neighbor_rel_position")
-            mask = lay.get(obs, "neighbor_mask")[..., None]
-            dist = np.linalg.norm(rel, axis=-1, keepdims=True)
-            close = np.maximum(0.0, 1.0 - dist / (3.0 * self.d_safe_m)) * mask
-            parts.append((rel / np.maximum(dist, 1e-6) * close).reshape(obs.shape[:-1] + (-1,)))
-        out = np.concatenate(parts, axis=-1).astype(np.float32)
-        np.nan_to_num(out, copy=False, nan=0.0, posinf=FEATURE_CLIP, neginf=-FEATURE_CLIP)
-        return np.clip(out, -FEATURE_CLIP, FEATURE_CLIP, out=out)
+        rows = np.ascontiguousarray(obs.reshape(-1, obs.shape[-1]))
+        out = np.empty((rows.shape[0], self.size), dtype=np.float32)
+        _features_nb(rows, self._offsets, np.float32(3.0 * self.d_safe_m), np.float32(FEATURE_CLIP), out)
+        return out.reshape(obs.shape[:-1] + (self.size,))
+
+
+@njit(**JIT)
+def _features_nb(obs, at, reach, clip, out):
+    """``ObservationFeatures`` of ``obs (R, D)`` float32 into ``out (R, F)`` float32, in float32 arithmetic
+    (numpy's for a float32 array and Python-float scales: bit for bit what the table's formulas give
+    evaluated with numpy; a NaN becomes 0 and a value beyond ``clip`` is clipped). ``at``: the columns of
+    velocity (3), attitude (3), rates (3), then the first column of ref_velocity, ref_acceleration,
+    position_error, preview, attitude_ref, neighbor_rel_position, neighbor_mask, leader_flag, then H and
+    N-1. ``reach``: 3 D_safe [m] as float32. Compiled: numpy's two dozen small array operations cost
+    ~150 us per SB3 step of 80 quads, 4-5 % of PPO's training CPU; this takes ~10 us."""
+    two, four, half, five = np.float32(2.0), np.float32(4.0), np.float32(0.5), np.float32(5.0)
+    one, zero, tiny = np.float32(1.0), np.float32(0.0), np.float32(1e-6)
+    pi, two_pi = np.float32(math.pi), np.float32(2.0 * math.pi)
+    vel, att, rate = at[0:3], at[3:6], at[6:9]
+    ref_vel, ref_acc, err, prev, att_ref, rel, mask, lead, n_prev, n_nb = at[9:19]
+    for r in range(obs.shape[0]):
+        x, y = obs[r], out[r]
+        for d in range(3):
+            y[d] = x[err + d] / two
+            y[3 + d] = (x[ref_vel + d] - x[vel[d]]) / two
+            y[6 + d] = x[ref_acc + d] / four
+        k = 9
+        for j in range(n_prev):
+            for d in range(3):
+                y[k] = (x[prev + 3 * j + d] - x[err + d]) / two
+                k += 1
+        y[k] = x[att[0]] / half
+        y[k + 1] = x[att[1]] / half
+        y[k + 2] = ((x[att[2]] - x[att_ref + 2] + pi) % two_pi - pi) / half  # wrap_angle
+        for d in range(3):
+            y[k + 3 + d] = x[rate[d]]
+        y[k + 6] = x[att_ref] / half
+        y[k + 7] = x[att_ref + 1] / half
+        for d in range(3):
+            y[k + 8 + d] = x[vel[d]] / five
+        y[k + 11] = x[lead]
+        k += 12
+        for m in range(n_nb):
+            r0, r1, r2 = x[rel + 3 * m], x[rel + 3 * m + 1], x[rel + 3 * m + 2]
+            dist = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            close = one - dist / reach
+            if close < zero:  # np.maximum(0, .): NaN stays NaN
+                close = zero
+            close = close * x[mask + m]
+            den = tiny if dist < tiny else dist
+            y[k], y[k + 1], y[k + 2] = r0 / den * close, r1 / den * close, r2 / den * close
+            k += 3
+        for i in range(y.shape[0]):
+            if np.isnan(y[i]):
+                y[i] = zero
+            elif y[i] > clip:
+                y[i] = clip
+            elif y[i] < -clip:
+                y[i] = -clip
 
 
 @dataclass(frozen=True)
