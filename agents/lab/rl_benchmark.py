@@ -254,7 +254,7 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
     table = aggregate(plan, runs, refs)
     invocation.count("finished")
     table["invocations"] = invocation.entries()
-    table["markdown"] = markdown(table, plan.references)
+    table["markdown"] = markdown(table, table["references"])
     write_outputs(plan, table, runs, refs)
     say(table["markdown"])
     say(f"wrote {plan.out / 'benchmark.md'}, benchmark.json, curves.png, profiles.png")
@@ -427,6 +427,7 @@ def steps_to_reach(rows: Sequence[Mapping[str, float]], threshold: float) -> flo
 def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapping[str, Any]) -> dict[str, Any]:
     """The benchmark table (JSON-ready, with its ``markdown``) from finished runs and the references."""
     base = plan.references[0]
+    label = reference_labels(plan)
     scores: dict[str, np.ndarray] = {}
     rows: list[dict[str, Any]] = []
     by_algo: dict[str, list[Mapping[str, Any]]] = {a: [] for a in plan.algos}
@@ -436,7 +437,7 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
     for name in plan.references:
         tasks = [normalized_scores(refs[name][s]["final"]["iae"], refs[base][s]["final"]["iae"])
                  for s in plan.scenarios]
-        scores[name] = np.concatenate(tasks)[None, :]
+        scores[label[name]] = np.concatenate(tasks)[None, :]
     for algo, rs in by_algo.items():
         mats = []
         for seed in plan.seeds:
@@ -448,18 +449,19 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
         if mats:
             scores[algo] = np.stack(mats)
     point, ci = _iqm_ci(scores, plan.reps)
-    poi = {f"{a}>{ref}": poi_interval(scores[a], scores[ref], plan.reps) for a in plan.algos if a in scores
-           for ref in plan.references}
+    poi = {f"{a}>{label[ref]}": poi_interval(scores[a], scores[label[ref]], plan.reps) for a in plan.algos
+           if a in scores for ref in plan.references}
     ref_curve = {s: float(np.nanmean(refs[base][s]["curve"]["iae"])) for s in plan.scenarios}
-    for name in [*plan.references, *plan.algos]:
-        if name not in scores:
-            rows.append({"name": name, "runs": 0})
+    for name, is_ref in [*((r, True) for r in plan.references), *((a, False) for a in plan.algos)]:
+        key = label[name] if is_ref else name
+        if key not in scores:
+            rows.append({"name": key, "runs": 0})
             continue
-        row: dict[str, Any] = {"name": name, "reference": name in plan.references, "runs": int(scores[name].shape[0]),
-                               "iqm_score": float(point[name][0]),
-                               "iqm_ci": [float(ci[name][0][0]), float(ci[name][1][0])],
-                               "mean_score": float(np.mean(scores[name]))}
-        if name in plan.references:
+        row: dict[str, Any] = {"name": key, "reference": is_ref, "runs": int(scores[key].shape[0]),
+                               "iqm_score": float(point[key][0]),
+                               "iqm_ci": [float(ci[key][0][0]), float(ci[key][1][0])],
+                               "mean_score": float(np.mean(scores[key]))}
+        if is_ref:
             finals = [refs[name][s]["final"] for s in plan.scenarios]
             row.update(iae=float(np.nanmean([np.nanmean(f["iae"]) for f in finals])),
                        violations=float(np.nanmean([np.nanmean(f["violations"]) for f in finals])),
@@ -472,7 +474,7 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
                        agent_steps=float(np.mean([r["agent_steps"] for r in rs])),
                        cpu_seconds=float(np.mean([r["cpu_seconds"] for r in rs])),
                        wall_seconds=float(np.mean([r["wall_seconds"] for r in rs])))
-            for ref in plan.references:
+            for ref in map(label.get, plan.references):
                 k = f"{name}>{ref}"
                 row[f"p_improve_{ref}"], row[f"p_improve_{ref}_ci"] = poi[k][0], list(poi[k][1])
             reach = []
@@ -488,10 +490,16 @@ def aggregate(plan: BenchmarkPlan, runs: Sequence[Mapping[str, Any]], refs: Mapp
              "final_seeds": list(plan.final_seeds),
              "curve_seeds": list(plan.curve_seeds), "training_seeds": list(plan.seeds), "budgets": dict(plan.budgets),
              "score": f"IAE_{base} / IAE per final-seed episode (1 = {base}, higher is better)",
-             "bootstrap_reps": plan.reps, "rows": rows,
+             "bootstrap_reps": plan.reps, "rows": rows, "references": [label[r] for r in plan.references],
              "scores": {k: v.tolist() for k, v in scores.items()}}
-    table["markdown"] = markdown(table, plan.references)
+    table["markdown"] = markdown(table, table["references"])
     return table
+
+
+def reference_labels(plan: BenchmarkPlan) -> dict[str, str]:
+    """Each reference's row name: the preset's name, or ``"<name> preset"`` when it is also one of the
+    algorithms (``--references pid,ppo`` compares the benchmark's PPO runs with the shipped ``ppo``)."""
+    return {r: f"{r} preset" if r in plan.algos else r for r in plan.references}
 
 
 def _fmt(x: Any, digits: int = 3) -> str:
@@ -620,7 +628,7 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
         profiles, profile_cis = library.create_performance_profile(score_dict, taus, reps=min(500, plan.reps))
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, prof in profiles.items():
-        (line,) = ax.plot(taus, prof, label=name, ls="--" if name in plan.references else "-")
+        (line,) = ax.plot(taus, prof, label=name, ls="--" if name in table["references"] else "-")
         ax.fill_between(taus, profile_cis[name][0], profile_cis[name][1], color=line.get_color(), alpha=0.15)
     ax.set_xlabel(f"normalized score tau (IAE_{base} / IAE)")
     ax.set_ylabel("fraction of runs x final seeds with score > tau")

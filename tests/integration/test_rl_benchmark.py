@@ -104,7 +104,7 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
     args = ["rl-benchmark", "--algos", "ppo,a2c", "--seeds", "0-1", "--steps", "400", "--evals", "2",
             "--hyperparams", "num_swarms=1", "ppo.n_steps=40", "ppo.batch_size=40", "ppo.n_epochs=1",
             "pretrain_steps=0", "--final-seeds", "0-1", "--curve-seeds", "10-11", "--checkpoint-evals", "1",
-            "--workers", "1", "--bootstrap-reps", "200", "--references", "pid,pid/paper", "--out", str(out)]
+            "--workers", "1", "--bootstrap-reps", "200", "--references", "pid,pid/paper,ppo", "--out", str(out)]
     # each run commits a checkpoint at its two curve points after step 0 (the end of training is the second):
     # the 3rd commit is the second run's first
     killed = subprocess.run([sys.executable, "-c", KILLER, "3", *args], cwd=tmp_path, capture_output=True,
@@ -131,6 +131,9 @@ def test_rl_benchmark_killed_resumes_and_aggregates(tmp_path):
     table = json.loads((out / "benchmark.json").read_text())
     rows = {r["name"]: r for r in table["rows"]}
     assert rows["pid"]["iqm_score"] == pytest.approx(1.0)
+    # a reference that is also an algorithm (the shipped ppo preset beside the ppo runs) gets a row of its own
+    assert rows["ppo preset"]["reference"] and rows["ppo preset"]["runs"] == 1 and not rows["ppo"]["reference"]
+    assert table["references"] == ["pid", "pid/paper", "ppo preset"] and "p_improve_ppo preset" in rows["a2c"]
     for algo in ("ppo", "a2c"):
         assert rows[algo]["runs"] == 2 and rows[algo]["iqm_ci"][0] <= rows[algo]["iqm_score"] <= rows[algo]["iqm_ci"][1]
         assert 0.0 <= rows[algo]["p_improve_pid"] <= 1.0 and "p_improve_pid/paper" in rows[algo]
