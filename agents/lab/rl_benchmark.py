@@ -75,6 +75,8 @@ from .rl_algorithms import (
 BENCH_EXTRA = "pip install 'quad-formation[bench]'"
 BOOTSTRAP_REPS = 2000
 """Bootstrap replications of the final-score intervals (300 per point of the curves, 500 for the profiles)."""
+REFERENCE_GRAYS = ("black", "dimgray", "darkgray", "silver")
+"""Line colours of the references in ``curves.png`` (the first normalizes the scores)."""
 CPU_BUDGET_S = 1080.0
 """Training CPU-seconds per run that the files' ``benchmark_steps`` are sized for (see the module docstring)."""
 THROUGHPUT = {"ppo": 10000.0, "a2c": 12000.0, "sac": 1600.0, "td3": 2600.0, "tqc": 650.0, "mappo": 20000.0,
@@ -608,11 +610,11 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
                 axes[i, j].fill_between(x, band["lo"], band["hi"], color=line.get_color(), alpha=0.2)
         for i, xlabel in enumerate(("agent-steps", "training CPU-seconds")):
             ax = axes[i, j]
-            for ref in plan.references:
+            for k, ref in enumerate(plan.references):
                 level = float(np.mean(normalized_scores(refs[ref][scenario]["curve"]["iae"],
                                                         refs[base][scenario]["curve"]["iae"])))
-                ax.axhline(level, ls="--" if ref == base else ":", color="k" if ref == base else "gray", lw=1,
-                           label=f"{ref} (reference)")
+                ax.axhline(level, ls=("--", ":", "-.")[min(k, 2)], color=REFERENCE_GRAYS[k % len(REFERENCE_GRAYS)],
+                           lw=1, label=f"{reference_labels(plan)[ref]} (reference)")
             ax.set_xlabel(xlabel)
             ax.set_ylabel(f"IQM of IAE_{base} / IAE, curve seeds")
             ax.set_title(f"{scenario}: learning curves (IQM, 95 % band over runs x seeds)", fontsize=9)
