@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import os
 import shutil
 import sys
@@ -338,9 +339,12 @@ def rl_benchmark_section(folder: Path | None, t: Target) -> list[str]:
     if data is None:
         return out + [f"Not run yet: `{RL_COMMAND}` (about 2 h on 2 cores).", ""]
     budgets = ", ".join(f"{k.split('@')[0]} {v:,}" for k, v in data["budgets"].items())
-    out += ["Every algorithm trains one policy shared by the quads ([Train RL](train-rl.md#rl-benchmark)) on "
-            f"an equal training-CPU budget converted to agent-steps per algorithm ({budgets} agent-steps per run).",
-            "", (folder / "benchmark.md").read_text().strip(), ""]
+    cpu = [r["cpu_seconds"] for r in data["rows"] if r.get("runs") and not r.get("reference")] or [math.nan]
+    out += ["Every algorithm trains one policy shared by the quads ([Train RL](train-rl.md#rl-benchmark)) for its "
+            f"file's budget ({budgets} agent-steps per run): an equal training-CPU budget converted to agent-steps "
+            "with throughputs measured under load, so on a quieter machine the runs use less, and not equally "
+            f"(the CPU-s column: {min(cpu):.0f} to {max(cpu):.0f} CPU-s per run here; the lower panel of the curves "
+            "compares the algorithms at equal CPU).", "", (folder / "benchmark.md").read_text().strip(), ""]
     for name, alt in (("curves.png", "learning curves"), ("profiles.png", "performance profiles")):
         img = t.figure(name, f"rl_benchmark_{name}", f"RL benchmark: {alt}")
         out += [img, ""] if img else []
