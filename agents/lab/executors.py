@@ -16,7 +16,7 @@ module-level function and the tasks picklable (registry names, dataclasses, arra
   while Ray's workers, in sessions of their own, got their own slices. A worker that dies
   (SIGKILL, segfault, out of memory) is replaced; the task it held is retried once on a fresh
   worker, and if that worker dies too the task is reported (``Outcome.error``) while the other tasks go on.
-  A worker whose command died (SIGKILL included) exits within a second (``_exit_with_parent``).
+  A worker whose command died (SIGKILL included) exits within a second (``_exit_with_command``).
 - ``RayExecutor(address)``: Ray tasks on a local Ray instance (``address=None``: started
   here with ``num_cpus`` CPUs) or an existing cluster (``"auto"``, ``"ray://host:10001"``,
   ``"host:6379"``). Ray retries a task whose worker died once (``max_retries=1``), then the
@@ -145,7 +145,7 @@ def _one_thread() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def _exit_with_parent(conn, poll_s: float = 0.5) -> None:
+def _exit_with_command(conn, poll_s: float = 0.5) -> None:
     """End this worker when the command is gone: a daemon thread watches the worker's pipe to it for
     the hang-up that the command's exit (SIGKILL included) causes, without reading from it. A worker
     is in a session of its own and the forkserver outlives the command while workers hold its pipe,
@@ -168,7 +168,7 @@ def _exit_with_parent(conn, poll_s: float = 0.5) -> None:
 
 def _worker_main(conn) -> None:
     """Worker loop: receive ``(index, fn, task)``, send ``(index, ok, value or error)``; ``None`` stops."""
-    _exit_with_parent(conn)
+    _exit_with_command(conn)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the workers
     if hasattr(signal, "pthread_sigmask"):  # blocked in the forkserver (``_launch_server``)
         signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.SIGNALS)

@@ -287,10 +287,12 @@ class Invocation:
             "load_average_1min": env["load_average_1min"], "wall_s": 0.0, "finished": False,
             "trained": 0, "resumed": 0, "reused": 0, "failed": 0}
         self._write()
-        beat = threading.Event()
 
         def heartbeat() -> None:
-            while not beat.wait(heartbeat_s) and not self.entry["finished"]:
+            while True:
+                time.sleep(heartbeat_s)
+                if self.entry["finished"]:
+                    return
                 self._write()
 
         threading.Thread(target=heartbeat, name="benchmark-heartbeat", daemon=True).start()
@@ -642,7 +644,7 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
     plt.close(fig)
 
 
-__all__ = ["BENCH_EXTRA", "BOOTSTRAP_REPS", "BenchmarkPlan", "CPU_BUDGET_S", "THROUGHPUT", "aggregate", "curve_bands",
-           "markdown", "normalized_scores", "plan", "plan_from_args", "poi_interval", "probability_of_improvement",
-           "reference_results", "run_benchmark", "run_folder_name", "run_task", "split_overrides", "steps_to_reach",
-           "write_outputs"]
+__all__ = ["BENCH_EXTRA", "BOOTSTRAP_REPS", "CPU_BUDGET_S", "THROUGHPUT", "BenchmarkPlan", "Invocation", "aggregate",
+           "curve_bands", "markdown", "normalized_scores", "plan", "plan_from_args", "poi_interval",
+           "probability_of_improvement", "reference_labels", "reference_results", "run_benchmark", "run_folder_name",
+           "run_task", "split_overrides", "steps_to_reach", "write_outputs"]
