@@ -38,7 +38,8 @@ seconds of training (evaluations excluded), per run.
 
 Outputs in ``<out>``: ``benchmark.md`` and ``benchmark.json`` (the table), ``curves.png`` (IQM of
 the normalized curve score over runs and curve seeds with its 95 % band, against agent-steps and
-against CPU-seconds, one column per scenario), ``profiles.png`` (performance profiles).
+against CPU-seconds, one column per scenario), ``profiles.png`` (performance profiles), and
+``invocations.json``, the benchmark's wall time over its invocations (``agents.lab.invocations``).
 """
 
 from __future__ import annotations
@@ -48,7 +49,6 @@ import importlib.util
 import json
 import math
 import os
-import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -59,6 +59,7 @@ import numpy as np
 
 from .executors import MissingExtraError
 from .files import atomic_write, jsonable
+from .invocations import Invocation
 from .rl_algorithms import (
     CURVE_SEEDS,
     FINAL_SEEDS,
@@ -228,7 +229,7 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
         say(f"{key}: {len(plan.seeds)} runs x {total} RL agent-steps")
     results: dict[int, dict[str, Any]] = {}
     failed: list[str] = []
-    invocation = Invocation(plan)
+    invocation = Invocation(plan.out, plan.command)
 
     def handle(outcome: Any) -> None:
         spec = plan.specs[outcome.index]
@@ -264,61 +265,6 @@ def run_benchmark(plan: BenchmarkPlan, executor: Any, log: Callable[[str], None]
         say(f"{len(failed)} run(s) failed: " + "; ".join(failed))
         return 1
     return 0
-
-
-class Invocation:
-    """This invocation's line of ``<out>/invocations.json``: the benchmark's wall-time record over every
-    invocation. Rewritten when a run ends and every ``heartbeat_s`` (a killed invocation keeps the time
-    of its last write)."""
-
-    def __init__(self, plan: BenchmarkPlan, heartbeat_s: float = 30.0) -> None:
-        import datetime
-        import threading
-
-        from .provenance import environment_info
-
-        self.path = plan.out / "invocations.json"
-        self.t0 = time.monotonic()
-        self._lock = threading.Lock()
-        env = environment_info()
-        self.entry: dict[str, Any] = {
-            "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "command": plan.command or env["command"], "git_commit": env["git_commit"],
-            "load_average_1min": env["load_average_1min"], "wall_s": 0.0, "finished": False,
-            "trained": 0, "resumed": 0, "reused": 0, "failed": 0}
-        self._write()
-
-        def heartbeat() -> None:
-            while True:
-                time.sleep(heartbeat_s)
-                if self.entry["finished"]:
-                    return
-                self._write()
-
-        threading.Thread(target=heartbeat, name="benchmark-heartbeat", daemon=True).start()
-
-    def count(self, what: str) -> None:
-        """Count a run ``what`` (trained / resumed / reused / failed), or mark the invocation ``finished``."""
-        with self._lock:
-            if what == "finished":
-                self.entry["finished"] = True
-            else:
-                self.entry[what] += 1
-        self._write()
-
-    def entries(self) -> list[dict[str, Any]]:
-        """Every invocation recorded in the folder, this one last."""
-        try:
-            old = json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            old = []
-        return [e for e in old if isinstance(e, dict) and e.get("started") != self.entry["started"]] + [self.entry]
-
-    def _write(self) -> None:
-        with self._lock:
-            self.entry["wall_s"] = round(time.monotonic() - self.t0, 1)
-            text = json.dumps(jsonable(self.entries()), indent=2) + "\n"
-            atomic_write(self.path, lambda p: p.write_text(text))
 
 
 def reference_results(plan: BenchmarkPlan, executor: Any = None, log: Callable[[str], None] = print
@@ -644,7 +590,7 @@ def write_outputs(plan: BenchmarkPlan, table: Mapping[str, Any], runs: Sequence[
     plt.close(fig)
 
 
-__all__ = ["BENCH_EXTRA", "BOOTSTRAP_REPS", "CPU_BUDGET_S", "THROUGHPUT", "BenchmarkPlan", "Invocation", "aggregate",
+__all__ = ["BENCH_EXTRA", "BOOTSTRAP_REPS", "CPU_BUDGET_S", "THROUGHPUT", "BenchmarkPlan", "aggregate",
            "curve_bands", "markdown", "normalized_scores", "plan", "plan_from_args", "poi_interval",
            "probability_of_improvement", "reference_labels", "reference_results", "run_benchmark", "run_folder_name",
            "run_task", "split_overrides", "steps_to_reach", "write_outputs"]
