@@ -337,7 +337,7 @@ def rl_benchmark_section(folder: Path | None, t: Target) -> list[str]:
     out = ["## 8. RL benchmark", ""]
     data = _load_file(folder / "benchmark.json") if folder is not None else None
     if data is None:
-        return out + [f"Not run yet: `{RL_COMMAND}` (about 2 h on 2 cores).", ""]
+        return out + [f"Not run yet: `{RL_COMMAND}` (about 1.5 h on 2 idle cores).", ""]
     budgets = ", ".join(f"{k.split('@')[0]} {v:,}" for k, v in data["budgets"].items())
     cpu = [r["cpu_seconds"] for r in data["rows"] if r.get("runs") and not r.get("reference")] or [math.nan]
     out += ["Every algorithm trains one policy shared by the quads ([Train RL](train-rl.md#rl-benchmark)) for its "
@@ -354,10 +354,9 @@ def rl_benchmark_section(folder: Path | None, t: Target) -> list[str]:
                 "|---|---|---|---|---|---|---|"]
         out += [f"| {e['started']} | {e['wall_s']:.0f} | {e['trained']} | {e['resumed']} | {e['reused']} | "
                 f"{'yes' if e['finished'] else 'no (killed)'} | {e['git_commit']} |" for e in runs]
-        notes = [f"{e['started']}: {e['note']}" for e in runs if e.get("note")]
-        out += ["", f"Wall time in all: {sum(e['wall_s'] for e in runs) / 3600:.2f} h (an interrupted invocation "
-                "counts to its last record, at most 30 s before it ended; the time between invocations is not "
-                "counted)." + "".join(f" {n}." for n in notes)]
+        notes = [f"{e['started']}: {e['note']}." for e in runs if e.get("note")]
+        out += ["", f"The benchmark's wall time above is the sum of this table's (the time between invocations is "
+                f"not counted). {' '.join(notes)}".rstrip()]
     return out + ["", f"`{(data.get('command') or RL_COMMAND).replace(f'{ROOT}/', '')}`", ""]
 
 
